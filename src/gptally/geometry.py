@@ -30,6 +30,7 @@ from gptally.errors import InvalidInputError
 __all__ = [
     "CapsuleDistances",
     "Capsules",
+    "PreparedCapsules",
     "SegmentClosestPoints",
     "capsule_distances",
     "closest_points_segments",
@@ -40,8 +41,6 @@ FloatArray = NDArray[np.float64]
 
 #: Squared length [m^2] under which a segment is treated as a point (1 nm).
 _POINT_LENGTH2 = 1e-18
-#: Relative threshold on ``a e - b^2`` under which two segments count as parallel.
-_PARALLEL = 1e-12
 #: Axis distance [m] under which the normal is taken from the fallback direction.
 _NORMAL_EPS = 1e-12
 
@@ -157,27 +156,60 @@ def segment_parameters(
     With ``d1 = p1 - p0``, ``d2 = q1 - q0`` and ``r = p0 - q0``, the squared distance
     ``|r + s d1 - t d2|^2`` is minimised over ``(s, t)`` in ``[0, 1]^2``. The inputs are
     ``a = d1.d1``, ``e = d2.d2``, ``b = d1.d2``, ``c = d1.r``, ``f = d2.r`` (any broadcast
-    compatible shapes). The interior stationary point (or ``s = 0`` when the segments are
-    parallel) is clamped, then one exact minimisation over ``t``, over ``s`` and over ``t``
-    again is applied. Each pass can only decrease the distance, and the first two already
-    reproduce Ericson's exact construction, so the result is the global minimum; the last
-    pass makes ``t`` optimal for the final ``s`` (both are optimal for each other).
-    Degenerate segments (length below 1 nm) get parameter 0.
+    compatible shapes).
+
+    The interior stationary point ``s0`` (from ``a e - b^2``, floored at 1e-300) is clamped
+    to [0, 1], then two exact one-dimensional minimisations follow: ``t`` best for ``s0``,
+    then ``s`` best for that ``t`` (all clamped). This is Ericson's construction
+    (*Real-Time Collision Detection*, Sect. 5.1.9) with the second step applied
+    unconditionally; that step can only lower the distance, so the pair is a global
+    minimiser. For parallel segments ``s0`` is arbitrary (the floor turns ``0 / 0`` into a
+    clamped value) and the two projections alone solve the remaining one-dimensional
+    interval problem exactly, so no special case is needed. For nearly parallel segments
+    (angle below about 1e-6 rad, where ``a e - b^2`` is rounding noise) the error is bounded
+    by the change of the perpendicular offset along the segments, below 1e-6 m for metre
+    sized segments. Degenerate segments (length below 1 nm) get parameter 0, because
+    their terms ``b``, ``c`` or ``f`` vanish.
 
     Returns:
         ``(s, t)``, each of the broadcast shape, in [0, 1].
     """
-    inv_a = np.divide(1.0, a, out=np.zeros_like(a), where=a > _POINT_LENGTH2)
-    inv_e = np.divide(1.0, e, out=np.zeros_like(e), where=e > _POINT_LENGTH2)
-    ae = a * e
-    denom = ae - b * b
-    ok = denom > _PARALLEL * ae
-    s = np.divide(b * f - c * e, denom, out=np.zeros_like(denom), where=ok)
-    np.clip(s, 0.0, 1.0, out=s)
-    t = np.clip((b * s + f) * inv_e, 0.0, 1.0)
-    s = np.clip((b * t - c) * inv_a, 0.0, 1.0)
-    t = np.clip((b * s + f) * inv_e, 0.0, 1.0)
+    inv_a = 1.0 / np.maximum(a, _POINT_LENGTH2)
+    inv_e = 1.0 / np.maximum(e, _POINT_LENGTH2)
+    return _parameters(a, e, b, c, f, inv_a, inv_e)
+
+
+def _parameters(
+    a: FloatArray,
+    e: FloatArray,
+    b: FloatArray,
+    c: FloatArray,
+    f: FloatArray,
+    inv_a: FloatArray,
+    inv_e: FloatArray,
+) -> tuple[FloatArray, FloatArray]:
+    denom = b * b
+    np.subtract(a * e, denom, out=denom)
+    np.maximum(denom, 1e-300, out=denom)
+    s = b * f
+    s -= c * e
+    s /= denom
+    _clip01(s)
+    t = b * s
+    t += f
+    t *= inv_e
+    _clip01(t)
+    s = b * t
+    s -= c
+    s *= inv_a
+    _clip01(s)
     return s, t
+
+
+def _clip01(x: FloatArray) -> None:
+    """Clamp ``x`` to [0, 1] in place (faster than ``np.clip`` on small arrays)."""
+    np.maximum(x, 0.0, out=x)
+    np.minimum(x, 1.0, out=x)
 
 
 def closest_points_segments(
@@ -213,12 +245,10 @@ def closest_points_segments(
     b = np.einsum("...i,...i->...", d1, d2)
     c = np.einsum("...i,...i->...", d1, r)
     f = np.einsum("...i,...i->...", d2, r)
-    a, e, b, c, f = np.broadcast_arrays(a, e, b, c, f)
-    s, t = segment_parameters(
-        np.asarray(a, dtype=np.float64), np.asarray(e, dtype=np.float64),
-        np.asarray(b, dtype=np.float64), np.asarray(c, dtype=np.float64),
-        np.asarray(f, dtype=np.float64),
-    )
+    shape = np.broadcast_shapes(a.shape, e.shape, b.shape, c.shape, f.shape)
+    flat = [np.broadcast_to(x, shape).reshape(-1) for x in (a, e, b, c, f)]
+    s_flat, t_flat = segment_parameters(*flat)
+    s, t = s_flat.reshape(shape), t_flat.reshape(shape)
     first = P0 + s[..., None] * d1
     second = Q0 + t[..., None] * d2
     diff = second - first
@@ -254,55 +284,118 @@ class CapsuleDistances(NamedTuple):
     t: FloatArray
 
 
-def capsule_distances(first: Capsules, second: Capsules) -> CapsuleDistances:
+@dataclass(frozen=True)
+class PreparedCapsules:
+    """A capsule set with the per-set constants of :func:`capsule_distances` precomputed.
+
+    The avatar changes at the camera rate (tens of Hz) while distances are needed at the
+    control rate (500 Hz): preparing it once per perception frame takes those terms off the
+    control loop's hot path.
+
+    Attributes:
+        capsules: the underlying set (``m`` capsules).
+        direction: ``b - a``, ``(m, 3)`` [m].
+        length2: ``|b - a|^2`` as a ``(1, m)`` row [m^2].
+        inv_length2: ``1 / max(|b - a|^2, 1e-18)``, ``(1, m)`` [1/m^2].
+        direction_dot_a: ``(b - a) . a``, ``(1, m)`` [m^2].
+        stacked: ``[direction^T | a^T]``, ``(3, 2 m)``, for one matrix product per call.
+        centre: ``(a + b) / 2``, ``(m, 3)`` [m].
+        radius_row: radii as a ``(1, m)`` row [m].
+    """
+
+    capsules: Capsules
+    direction: FloatArray
+    length2: FloatArray
+    inv_length2: FloatArray
+    direction_dot_a: FloatArray
+    stacked: FloatArray
+    centre: FloatArray
+    radius_row: FloatArray
+
+    @classmethod
+    def from_capsules(cls, capsules: Capsules) -> PreparedCapsules:
+        """Precompute the constants of ``capsules``."""
+        a = np.ascontiguousarray(capsules.a, dtype=np.float64)
+        d = np.ascontiguousarray(capsules.b - a)
+        e = np.einsum("ij,ij->i", d, d)[None, :]
+        return cls(
+            capsules=capsules,
+            direction=d,
+            length2=e,
+            inv_length2=1.0 / np.maximum(e, _POINT_LENGTH2),
+            direction_dot_a=np.einsum("ij,ij->i", d, a)[None, :],
+            stacked=np.ascontiguousarray(np.concatenate([d.T, a.T], axis=1)),
+            centre=0.5 * (a + capsules.b),
+            radius_row=np.asarray(capsules.radius, dtype=np.float64)[None, :],
+        )
+
+    def __len__(self) -> int:
+        return len(self.capsules)
+
+
+def capsule_distances(
+    first: Capsules, second: Capsules | PreparedCapsules
+) -> CapsuleDistances:
     """Distances, witness points and normals for all pairs of two capsule sets.
 
     The inputs are trusted (no validation: this is the control loop's hot path); build
-    external data with :meth:`Capsules.checked`. Dot products are formed with matrix
-    products, so the cost is a fixed number of small numpy operations independent of
-    ``n`` and ``m`` for the sizes of an arm and an avatar.
+    external data with :meth:`Capsules.checked`. Dot products come from one matrix product
+    of the stacked end points, so the cost is a fixed number of small numpy operations
+    for the sizes of an arm and an avatar (about 30 operations). Pass the second set as
+    :class:`PreparedCapsules` when it is reused across calls.
 
     Args:
         first: ``n`` capsules (e.g. the arm's links).
-        second: ``m`` capsules (e.g. the avatar's parts).
+        second: ``m`` capsules (e.g. the avatar's parts), plain or prepared.
 
     Returns:
         The :class:`CapsuleDistances` of all ``n x m`` pairs.
     """
-    A0, R1 = first.a, first.radius
-    B0, R2 = second.a, second.radius
+    other = second if isinstance(second, PreparedCapsules) else PreparedCapsules.from_capsules(
+        second
+    )
+    A0 = first.a
+    n = A0.shape[0]
+    m = other.direction.shape[0]
     d1 = first.b - A0
-    d2 = second.b - B0
-    a = np.einsum("ij,ij->i", d1, d1)[:, None]
-    e = np.einsum("ij,ij->i", d2, d2)[None, :]
-    b = d1 @ d2.T
-    # c = d1 . (A0 - B0), f = d2 . (A0 - B0), without the (n, m, 3) difference.
-    c = np.einsum("ij,ij->i", d1, A0)[:, None] - d1 @ B0.T
-    f = A0 @ d2.T - np.einsum("ij,ij->i", d2, B0)[None, :]
-    s, t = segment_parameters(a, e, b, c, f)
-    p = A0[:, None, :] + s[:, :, None] * d1[:, None, :]
-    q = B0[None, :, :] + t[:, :, None] * d2[None, :, :]
+    X = np.concatenate((d1, A0))
+    G = X @ other.stacked  # [[d1.d2, d1.B0], [A0.d2, A0.B0]]
+    rows = np.einsum("ij,kij->ki", d1, X.reshape(2, n, 3))  # [d1.d1, d1.A0]
+    a = rows[0][:, None]
+    b = G[:n, :m]
+    c = rows[1][:, None] - G[:n, m:]
+    f = G[n:, :m] - other.direction_dot_a
+    s, t = _parameters(
+        a, other.length2, b, c, f, 1.0 / np.maximum(a, _POINT_LENGTH2), other.inv_length2
+    )
+    p = s[:, :, None] * d1[:, None, :]
+    p += A0[:, None, :]
+    q = t[:, :, None] * other.direction[None, :, :]
+    q += other.capsules.a[None, :, :]
     diff = q - p
     axis = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    small = axis < _NORMAL_EPS
-    if small.any():
-        centre = 0.5 * (second.a + second.b)[None, :, :] - 0.5 * (first.a + first.b)[:, None, :]
+    if axis.min() < _NORMAL_EPS:
+        small = axis < _NORMAL_EPS
+        centre = other.centre[None, :, :] - 0.5 * (first.a + first.b)[:, None, :]
         fallback = np.where(
             (np.linalg.norm(centre, axis=-1) < _NORMAL_EPS)[..., None],
             np.array([0.0, 0.0, 1.0]),
             centre,
         )
         diff = np.where(small[..., None], fallback, diff)
-        norm = np.linalg.norm(diff, axis=-1)
-        normal = diff / norm[..., None]
+        normal = diff / np.linalg.norm(diff, axis=-1)[..., None]
     else:
         normal = diff / axis[..., None]
-    signed = axis - R1[:, None] - R2[None, :]
+    R1 = first.radius[:, None]
+    signed = axis - R1
+    signed -= other.radius_row
+    p += R1[:, :, None] * normal
+    q -= other.radius_row[:, :, None] * normal
     return CapsuleDistances(
         distance=np.maximum(signed, 0.0),
         signed_distance=signed,
-        point_first=p + R1[:, None, None] * normal,
-        point_second=q - R2[None, :, None] * normal,
+        point_first=p,
+        point_second=q,
         normal=normal,
         s=s,
         t=t,
