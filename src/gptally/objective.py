@@ -1,0 +1,434 @@
+"""h3, change of objective (Section 3.6.2, Eq. 3.11, Prompt 6) and its evaluation (Eq. 5.1).
+
+Two ways to choose the next block, both ending in Eq. 3.12 (:mod:`gptally.constraints`):
+
+* **The thesis's own method**: a model answers Prompt 6 with a box number ``[i]``
+  (:func:`choose_objective_llm`). A number that is not a remaining box is Eq. 3.12's case:
+  the arm stays (waits); an unparseable answer is no answer: it stays too.
+* **By geometry**: a spatial :class:`gptally.intents.ObjectQuery` ("close to me", "far from
+  the robot", "on my left", "between the robot and me", and combinations of them), produced
+  by a model in structured mode or by the offline interpreter, is resolved *exactly* here
+  (:func:`resolve_object_query`); the model is never asked to do the geometry.
+
+Frame convention (DESIGN.md section 5, the text of Prompt 6): robot base at the origin,
+metres; the user stands at about (0.7, 0, 0.1) facing the robot; the user's **right is +y
+and the user's left is -y**, whatever the reference ("left of the stack" means a smaller y
+than the stack's). Distances are horizontal (x, y): blocks lie on the table, and the thesis
+scores choices in the table plane (Eq. 5.1).
+
+How a query is resolved (documented choices where the words leave freedom):
+
+1. *Filters*. ``LEFT_OF`` / ``RIGHT_OF`` keep the blocks at least ``side_margin`` (5 cm)
+   on that side of the reference's y; ``BETWEEN`` keeps the blocks whose projection falls
+   on the segment robot base -> user and that lie within ``corridor`` (0.15 m) of it.
+   ``exclude`` ("not on the right") keeps the complement instead.
+2. *Rankings*. ``CLOSE_TO`` / ``FAR_FROM`` order by the distance to the reference
+   (``exclude`` turns one into the other); ``BETWEEN`` orders by the distance to the
+   segment; a superlative side ("the leftmost") orders by y. Several rankings are combined
+   by adding each one's values min-max normalised over the candidates, so "far from me and
+   close to the robot" weighs both equally.
+3. *Ties* (and queries with filters only) go to the block nearest the end effector (the
+   shortest motion), then to the lower index.
+
+No remaining block meets the filters: no object is chosen, the arm stays (reported).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
+
+from gptally.constraints import Checked, Constraints, safe_point
+from gptally.errors import InvalidInputError
+from gptally.workspace import DEFAULT_USER_POSITION, Point
+
+if TYPE_CHECKING:
+    from gptally.intents import ObjectCriterion, ObjectQuery
+    from gptally.llm.base import LLM
+    from gptally.prompts.base import PromptTemplate
+
+__all__ = [
+    "ObjectiveError",
+    "ObjectiveScene",
+    "Resolution",
+    "check_objective_answer",
+    "choose_objective_intent",
+    "choose_objective_llm",
+    "objective_error",
+    "resolve_object_query",
+]
+
+#: A box number parsed from Prompt 6 is an integer in this range; anything else is no answer.
+_INT_CHOICES = range(-(2**31), 2**31)
+
+
+@dataclass(frozen=True)
+class ObjectiveScene:
+    """What Prompt 6 describes, in the base frame [m].
+
+    Attributes:
+        objects: positions of the remaining blocks P_Oi, in the order the prompt lists them
+            (``box1`` is ``objects[0]``).
+        robot_position: P_robot, the end-effector position.
+        user_position: P_head, the user, to whom "me", "left", "right" refer.
+        robot_base: the robot's base, to which "the robot" refers.
+        stack_position: the stack, for queries relative to it (optional).
+    """
+
+    objects: tuple[Point, ...]
+    robot_position: Point
+    user_position: Point = DEFAULT_USER_POSITION
+    robot_base: Point = (0.0, 0.0, 0.0)
+    stack_position: Point | None = None
+
+
+@dataclass(frozen=True)
+class Resolution:
+    """The geometric answer to an object query.
+
+    Attributes:
+        index: the chosen block (0-based into the scene's objects), or ``None``.
+        candidates: the blocks that passed the filters, best first.
+        reason: why nothing was chosen (empty when a block was chosen).
+    """
+
+    index: int | None
+    candidates: tuple[int, ...]
+    reason: str = ""
+
+
+def _xy_dist(a: Point, b: Point) -> float:
+    return math.hypot(a[0] - b[0], a[1] - b[1])
+
+
+def _segment(p: Point, a: Point, b: Point) -> tuple[float, float]:
+    """(t, distance) of p's projection on the segment a -> b in the xy plane."""
+    vx, vy = b[0] - a[0], b[1] - a[1]
+    length2 = vx * vx + vy * vy
+    if length2 <= 0.0:
+        return 0.0, _xy_dist(p, a)
+    t = ((p[0] - a[0]) * vx + (p[1] - a[1]) * vy) / length2
+    tc = min(max(t, 0.0), 1.0)
+    return t, math.hypot(p[0] - (a[0] + tc * vx), p[1] - (a[1] + tc * vy))
+
+
+def resolve_object_query(
+    query: ObjectQuery,
+    scene: ObjectiveScene,
+    *,
+    side_margin: float = 0.05,
+    corridor: float = 0.15,
+) -> Resolution:
+    """Resolve a spatial object query exactly (see the module docstring for the rules).
+
+    Args:
+        query: the criteria (combined with AND) or an explicit 1-based box number.
+        scene: the blocks, the end effector, the user, the robot base, the stack.
+        side_margin: how far past the reference's y a block must be to count as on that
+            side [m].
+        corridor: half-width of the "between the user and the robot" corridor [m].
+
+    Returns:
+        The chosen block (0-based) or ``None`` with the reason. An explicit box number is
+        returned as given (minus one); Eq. 3.12 checks it afterwards.
+    """
+    if query.index is not None and not query.criteria:
+        return Resolution(query.index - 1, (query.index - 1,))
+    points = [safe_point(p) for p in scene.objects]
+    candidates = [i for i, p in enumerate(points) if p is not None]
+    if not candidates:
+        return Resolution(None, (), "no remaining object")
+    refs = {
+        "user": scene.user_position,
+        "robot": scene.robot_base,
+        "stack": scene.stack_position,
+    }
+    for criterion in query.criteria:
+        relation = criterion.relation.value
+        ref_name = criterion.reference.value
+        if relation == "between":  # the reference is ignored: robot base -> user
+            kept = []
+            for i in candidates:
+                t, d = _segment(_pt(points, i), scene.robot_base, scene.user_position)
+                if (0.0 < t < 1.0 and d <= corridor) != criterion.exclude:
+                    kept.append(i)
+            candidates = kept
+            continue
+        ref = refs.get(ref_name)
+        if ref is None:
+            return Resolution(None, (), f"the scene has no {ref_name} position")
+        if relation in ("left_of", "right_of"):
+            sign = -1.0 if relation == "left_of" else 1.0  # the user's left is -y
+            candidates = [
+                i
+                for i in candidates
+                if (sign * (_pt(points, i)[1] - ref[1]) >= side_margin) != criterion.exclude
+            ]
+    if not candidates:
+        return Resolution(None, (), "no remaining object meets the query")
+    if query.index is not None:  # a named box must also meet the criteria said with it
+        named = query.index - 1
+        if named in candidates:
+            return Resolution(named, (named,))
+        return Resolution(None, (), f"box{query.index} does not meet the query")
+    order = _rank(query.criteria, candidates, points, scene, refs)
+    return Resolution(order[0], tuple(order))
+
+
+def _pt(points: Sequence[Point | None], i: int) -> Point:
+    p = points[i]
+    assert p is not None
+    return p
+
+
+def _ranking_between(
+    candidates: Sequence[int], points: Sequence[Point | None], scene: ObjectiveScene
+) -> list[float]:
+    return [_segment(_pt(points, i), scene.robot_base, scene.user_position)[1] for i in candidates]
+
+
+def _rank(
+    criteria: Sequence[ObjectCriterion],
+    candidates: Sequence[int],
+    points: Sequence[Point | None],
+    scene: ObjectiveScene,
+    refs: dict[str, Point | None],
+) -> list[int]:
+    """Order the final candidates by the summed, min-max normalised rankings."""
+    columns: list[list[float]] = []
+    for criterion in criteria:
+        relation = criterion.relation.value
+        ref = refs.get(criterion.reference.value)
+        if relation == "between":
+            if not criterion.exclude:
+                columns.append(_ranking_between(candidates, points, scene))
+        elif relation in ("left_of", "right_of"):
+            if criterion.superlative and not criterion.exclude:
+                sign = -1.0 if relation == "left_of" else 1.0
+                columns.append([-sign * _pt(points, i)[1] for i in candidates])
+        elif ref is not None:
+            far = (relation == "far_from") != criterion.exclude
+            columns.append(
+                [(-1.0 if far else 1.0) * _xy_dist(_pt(points, i), ref) for i in candidates]
+            )
+    score = [0.0] * len(candidates)
+    for column in columns:
+        lo, hi = min(column), max(column)
+        span = hi - lo
+        if span > 1e-12:
+            for k, value in enumerate(column):
+                score[k] += (value - lo) / span
+    order = sorted(
+        range(len(candidates)),
+        key=lambda k: (
+            round(score[k], 9),
+            math.dist(_pt(points, candidates[k]), scene.robot_position),
+            candidates[k],
+        ),
+    )
+    return [candidates[k] for k in order]
+
+
+def choose_objective_intent(
+    query: ObjectQuery | None,
+    scene: ObjectiveScene,
+    constraints: Constraints,
+    si: float,
+) -> Checked:
+    """Change of objective from a spatial query: resolve it, then apply Eq. 3.12 and 3.15.
+
+    Returns:
+        ``GoToObject`` for the chosen remaining block, otherwise ``Stay`` (reported).
+        Never raises.
+    """
+    if query is None:
+        return constraints.object_choice(
+            None, scene.objects, scene.robot_position, si, no_answer_reason="no query"
+        )
+    try:
+        resolution = resolve_object_query(query, scene)
+    except Exception as error:  # a malformed query object must not reach the arm
+        return constraints.object_choice(
+            None,
+            scene.objects,
+            scene.robot_position,
+            si,
+            no_answer_reason=f"query could not be resolved: {type(error).__name__}",
+        )
+    return constraints.object_choice(
+        resolution.index,
+        scene.objects,
+        scene.robot_position,
+        si,
+        no_answer_reason=resolution.reason,
+    )
+
+
+def check_objective_answer(
+    text: str, scene: ObjectiveScene, constraints: Constraints, si: float
+) -> Checked:
+    """Parse a Prompt 6 answer ``[i]`` and apply Eq. 3.12 and 3.15 (no model call).
+
+    A box number outside ``1..len(objects)`` is not a remaining object (Eq. 3.12, stay);
+    an answer that names no single integer is no answer (stay). Never raises.
+    """
+    from gptally.errors import ParseError
+    from gptally.parsing import parse_choice
+
+    if not isinstance(text, str):
+        return constraints.object_choice(
+            None,
+            scene.objects,
+            scene.robot_position,
+            si,
+            no_answer_reason=f"answer is not text: {type(text).__name__}",
+        )
+    try:
+        number = parse_choice(text, _INT_CHOICES)
+    except ParseError as error:
+        return constraints.object_choice(
+            None,
+            scene.objects,
+            scene.robot_position,
+            si,
+            raw=text,
+            no_answer_reason=f"unparseable answer: {error.reason}",
+        )
+    except Exception as error:  # a parser bug must not reach the control loop either
+        return constraints.object_choice(
+            None,
+            scene.objects,
+            scene.robot_position,
+            si,
+            raw=text,
+            no_answer_reason=f"parser failed: {type(error).__name__}",
+        )
+    return constraints.object_choice(number - 1, scene.objects, scene.robot_position, si, raw=text)
+
+
+def choose_objective_llm(
+    llm: LLM,
+    request: str,
+    scene: ObjectiveScene,
+    constraints: Constraints,
+    si: float,
+    *,
+    prompt: PromptTemplate | None = None,
+) -> Checked:
+    """The thesis's change of objective (Eq. 3.11): Prompt 6, then Eq. 3.12 and 3.15.
+
+    Args:
+        llm: the model.
+        request: the user's words L_in ("Take a block between the robot and me!").
+        scene: the remaining blocks, P_robot, P_head, the robot base.
+        constraints: the constraint module (speed scale m(SI)).
+        si: the current Safety Index.
+        prompt: the template to render (default ``PROMPTS["objective"]``, Prompt 6); it
+            receives ``request``, ``boxes``, ``end_effector``, ``user_position`` and
+            ``base_position``.
+
+    Returns:
+        ``GoToObject`` for a real remaining block, otherwise ``Stay`` with the rule that
+        fired -- also when the model fails or answers nonsense. Never raises.
+    """
+    try:
+        if prompt is None:
+            from gptally.prompts import PROMPTS
+
+            prompt = PROMPTS["objective"]
+        key = prompt.key
+        messages = prompt.render(
+            request=request,
+            boxes=scene.objects,
+            end_effector=scene.robot_position,
+            user_position=scene.user_position,
+            base_position=scene.robot_base,
+        )
+    except Exception as error:  # e.g. no boxes, or a NaN in the scene
+        checked = constraints.object_choice(
+            None,
+            scene.objects,
+            scene.robot_position,
+            si,
+            no_answer_reason=f"prompt could not be rendered: {error}"[:300],
+        )
+        return replace(checked, prompt=prompt.key if prompt is not None else None)
+    try:
+        response = llm.complete(messages)
+        text = response.text
+        latency = response.latency_s
+    except Exception as error:  # a failing model must never reach the arm
+        checked = constraints.object_choice(
+            None,
+            scene.objects,
+            scene.robot_position,
+            si,
+            no_answer_reason=f"model failed: {type(error).__name__}: {error}"[:300],
+        )
+        return replace(checked, prompt=key)
+    checked = check_objective_answer(text, scene, constraints, si)
+    return replace(checked, prompt=key, latency_s=latency if isinstance(latency, float) else None)
+
+
+# --------------------------------------------------------------------------------------
+# Evaluation: Eq. 5.1
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ObjectiveError:
+    """Eq. 5.1 for one prompt of Table 5.9.
+
+    Attributes:
+        error: min over the ground-truth points of the horizontal distance to the chosen
+            block [m].
+        variance: Var(x_gt + y_gt) = Var(x) + Var(y) + 2 Cov(x, y) of the users' answers
+            [m^2] (population variance).
+        ground_truth: the points whose relative frequency f_gt = count / max count exceeds
+            ``threshold`` (0.8 in the thesis).
+    """
+
+    error: float
+    variance: float
+    ground_truth: tuple[tuple[float, float], ...]
+
+
+def objective_error(
+    chosen: Sequence[float],
+    answers: Sequence[Sequence[float]],
+    *,
+    threshold: float = 0.8,
+) -> ObjectiveError:
+    """Eq. 5.1: the error of a chosen block against the users' answers (Section 5.3.2).
+
+    Args:
+        chosen: (x_c, y_c[, z]) of the block the method chose [m].
+        answers: one (x, y[, z]) per user answer [m]; identical points are the same block.
+        threshold: a point is ground truth when f_gt > ``threshold``.
+
+    Raises:
+        InvalidInputError: no answers, or non-finite coordinates.
+    """
+    if len(chosen) < 2 or not all(math.isfinite(float(c)) for c in chosen[:2]):
+        raise InvalidInputError("chosen", chosen, "expected finite (x, y)")
+    if not answers:
+        raise InvalidInputError("answers", answers, "at least one user answer is needed")
+    xy: list[tuple[float, float]] = []
+    for a in answers:
+        if len(a) < 2 or not all(math.isfinite(float(c)) for c in a[:2]):
+            raise InvalidInputError("answers", a, "expected finite (x, y)")
+        xy.append((float(a[0]), float(a[1])))
+    counts: dict[tuple[float, float], int] = {}
+    for p in xy:
+        key = (round(p[0], 6), round(p[1], 6))
+        counts[key] = counts.get(key, 0) + 1
+    top = max(counts.values())
+    truth = tuple(p for p, c in counts.items() if c / top > threshold)
+    cx, cy = float(chosen[0]), float(chosen[1])
+    error = min(math.hypot(cx - gx, cy - gy) for gx, gy in truth)
+    sums = [x + y for x, y in xy]
+    mean = sum(sums) / len(sums)
+    variance = sum((s - mean) ** 2 for s in sums) / len(sums)
+    return ObjectiveError(error, variance, truth)
