@@ -1,0 +1,660 @@
+"""The Safety Index (function f of Eq. 3.1): Alg. 1-2, Eq. 3.2-3.4 and the speed scale Eq. 3.15.
+
+Conventions (``docs/safety_index.md`` derives the defaults):
+
+* Frame: robot base, metres, seconds. ``d = x_h - x_r`` points from the robot point to the
+  closest human part, ``v_rel = v_h - v_r``. The pair is *closing in* when ``d . v_rel < 0``
+  (phi > pi/2 in Eq. 3.3-3.4): full danger. Otherwise (separating, or no relative motion) the
+  danger is reduced by ``(1 - rho)``.
+* Alg. 2 predicts the state after the worst human action (WHA, Eq. 3.2) over a short horizon
+  ``dt`` and evaluates the danger score of Eq. 3.4 there. ``SI = |DS - 1|``; at (predicted)
+  contact ``DS = k0 = 1`` and ``SI = 0``. gptally reads the prediction as follows:
+
+  - predicted distance: the closest approach of the relative motion within ``[0, dt]``
+    (Eq. 3.2 constrains ``0 < t < dt``), shortened by the distance the human can cover at
+    ``A_h`` in ``dt`` (``A_h dt^2 / 2``);
+  - worst-case relative velocity: ``v_rel - A_h dt * d / ||d||``, the human accelerating at
+    ``A_h`` toward the robot for ``dt``; it gives ``||J||`` and the angle phi.
+
+  The literal reading (evaluate everything at ``t = dt`` after the closed-form WHA of
+  :func:`worst_human_action`) breaks two properties a safety index must have, and
+  ``docs/safety_index.md`` shows the counterexamples: a fast approach is predicted to have passed
+  *through* the robot and to be separating on the far side, and with a tangential velocity the
+  predicted angle flips from "separating" to "closing" as the distance *grows*, so SI fell by up to
+  0.74 when the person moved further away. With the reading above, SI never decreases with the
+  distance at fixed velocities, and separating is never more dangerous than closing in.
+* Every function takes one state (shape ``(3,)``) or arrays of states (``(..., 3)``, broadcast
+  together). A single state takes a pure-Python fast path for the control loop; arrays take a
+  vectorised path that works on a ``(3, N)`` layout. Both give bit-identical results.
+
+Invalid input (NaN, infinite values, wrong shapes) raises :class:`InvalidInputError`. A
+``gpt_factor`` outside ``[0, 2]`` comes from language and is clamped with a
+:class:`GptFactorClampedWarning`. In the control loop use :func:`safety_index_or_stop`, which
+turns any invalid state into ``SI = 0`` (stop), never into motion.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gptally.errors import InvalidInputError, ParameterError
+
+__all__ = [
+    "GPT_FACTOR_MAX",
+    "GPT_FACTOR_MIN",
+    "GptFactorClampedWarning",
+    "SafetyAssessment",
+    "SafetyIndexParams",
+    "assess",
+    "clamp_gpt_factor",
+    "danger_score",
+    "original_danger_score",
+    "original_safety_index",
+    "safety_index",
+    "safety_index_or_stop",
+    "speed_scale",
+    "worst_human_action",
+]
+
+GPT_FACTOR_MIN = 0.0
+"""Smallest GPT_f: the user is confident enough to remove the safety evaluation (Section 3.1)."""
+GPT_FACTOR_MAX = 2.0
+"""Largest GPT_f: the user does not want the robot to move in the shared workspace."""
+
+Floats = NDArray[np.float64]
+
+
+class GptFactorClampedWarning(UserWarning):
+    """A GPT_f outside [0, 2] was clamped (it comes from language, so it is untrusted)."""
+
+
+@dataclass(frozen=True)
+class SafetyIndexParams:
+    """Every constant of the Safety Index, with units. Frozen and validated.
+
+    The thesis gives no numbers; the defaults reproduce its reported behaviour (Fig. 3.4,
+    Section 5.1.2) and are derived in ``docs/safety_index.md``.
+
+    Attributes:
+        dt: short-term human behaviour horizon Delta t of Eq. 3.2 [s].
+        max_human_accel: bound A_h on the worst human action, Eq. 3.2 [m/s^2].
+        mass: effective mass m of the impact severity J = -m v_rel [kg].
+        rho: human trust factor rho in [0, 1]: danger reduction when separating (Eq. 3.3-3.4).
+        k0: danger score at contact, Eq. 3.4 [-].
+        k1: weight of the impact severity ||J||, Eq. 3.4 [1/(kg m/s)].
+        k2: weight of the distance term f_G, Eq. 3.4 [-]; must exceed k1 (Section 3.4).
+        sigmoid_gain: gain of the logistic f_S [-].
+        sigmoid_offset: offset (mid-point) of the logistic f_S [-].
+        gaussian_sigma: standard deviation of the Gaussian f_G of distance [m].
+        stop_ds: the arm stops when DS exceeds this (Section 3.5) [-].
+        full_speed_si: SI at and above which the speed scale of Eq. 3.15 is 1 [-].
+    """
+
+    dt: float = 0.1
+    max_human_accel: float = 1.0
+    mass: float = 1.0
+    rho: float = 0.6
+    k0: float = 1.0
+    k1: float = 0.3
+    k2: float = 1.0
+    sigmoid_gain: float = 16.0
+    sigmoid_offset: float = 0.275
+    gaussian_sigma: float = 0.24
+    stop_ds: float = 0.8
+    full_speed_si: float = 0.9
+
+    def __post_init__(self) -> None:
+        for field_ in fields(self):
+            value = getattr(self, field_.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ParameterError(field_.name, value, "must be a finite real number")
+        positive = ("dt", "max_human_accel", "mass", "sigmoid_gain", "gaussian_sigma")
+        for name in positive:
+            if getattr(self, name) <= 0:
+                raise ParameterError(name, getattr(self, name), "must be > 0")
+        if not 0.0 <= self.rho <= 1.0:
+            raise ParameterError("rho", self.rho, "must lie in [0, 1]")
+        if not 0.0 < self.k0 <= 1.0:
+            raise ParameterError("k0", self.k0, "must lie in (0, 1] so that DS stays in [0, 1]")
+        if self.k1 < 0:
+            raise ParameterError("k1", self.k1, "must be >= 0")
+        if self.k2 <= self.k1:
+            raise ParameterError("k2", self.k2, f"must exceed k1={self.k1} (Section 3.4)")
+        if not 0.0 < self.stop_ds < 1.0:
+            raise ParameterError("stop_ds", self.stop_ds, "must lie in (0, 1)")
+        if not self.stop_si < self.full_speed_si <= 1.0:
+            raise ParameterError(
+                "full_speed_si", self.full_speed_si, f"must lie in ({self.stop_si:.3g}, 1]"
+            )
+
+    @property
+    def stop_si(self) -> float:
+        """SI below which the arm stops: ``1 - stop_ds`` [-]."""
+        return 1.0 - self.stop_ds
+
+    def replace(self, **changes: float) -> SafetyIndexParams:
+        """Return a copy with some fields changed (validated again)."""
+        values = asdict(self)
+        unknown = set(changes) - set(values)
+        if unknown:
+            raise ParameterError(sorted(unknown)[0], changes[sorted(unknown)[0]], "unknown field")
+        values.update(changes)
+        return SafetyIndexParams(**values)
+
+
+DEFAULT_PARAMS = SafetyIndexParams()
+
+
+@dataclass(frozen=True)
+class SafetyAssessment:
+    """The Safety Index of one state with what explains it.
+
+    Attributes:
+        si: safety index in [0, 1]; 0 most dangerous (Alg. 2).
+        ds: danger score in [0, 1] (Eq. 3.4).
+        speed_scale: speed scale V_in in [0, 1] (Eq. 3.15).
+        stop: True when DS exceeds the stop threshold (Section 3.5).
+        distance: current distance ||x_h - x_r|| [m].
+        predicted_distance: distance after the worst human action over the horizon [m].
+        closing: True when the predicted pair is closing in (phi > pi/2).
+        gpt_factor: the (clamped) GPT_f used.
+    """
+
+    si: float
+    ds: float
+    speed_scale: float
+    stop: bool
+    distance: float
+    predicted_distance: float
+    closing: bool
+    gpt_factor: float
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def clamp_gpt_factor(gpt_factor: float) -> float:
+    """Return GPT_f clamped to [0, 2], warning when it had to be clamped.
+
+    Raises:
+        InvalidInputError: GPT_f is not a finite real number.
+    """
+    try:
+        value = float(gpt_factor)
+    except (TypeError, ValueError) as error:
+        raise InvalidInputError("gpt_factor", gpt_factor, "expected a real number") from error
+    if not math.isfinite(value):
+        raise InvalidInputError("gpt_factor", gpt_factor, "must be finite")
+    if value < GPT_FACTOR_MIN or value > GPT_FACTOR_MAX:
+        clamped = min(max(value, GPT_FACTOR_MIN), GPT_FACTOR_MAX)
+        warnings.warn(
+            f"gpt_factor={value!r} is outside [0, 2]; clamped to {clamped}",
+            GptFactorClampedWarning,
+            stacklevel=3,
+        )
+        return clamped
+    return value
+
+
+def _is_zero(value: object) -> bool:
+    """The scalar ``0`` shorthand, accepted for velocities ("still")."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and value == 0
+
+
+def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float] | None:
+    """A single finite 3-vector as floats, or None when ``value`` is a batch."""
+    if name.endswith("_vel") and _is_zero(value):
+        return (0.0, 0.0, 0.0)
+    if isinstance(value, np.ndarray):
+        if value.shape != (3,):
+            return None
+        x, y, z = float(value[0]), float(value[1]), float(value[2])
+    elif isinstance(value, (list, tuple)) and len(value) == 3:
+        try:
+            x, y, z = float(value[0]), float(value[1]), float(value[2])
+        except (TypeError, ValueError):
+            return None
+    else:
+        return None
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise InvalidInputError(name, value, "contains NaN or infinite values")
+    return (x, y, z)
+
+
+def _batch(name: str, value: ArrayLike) -> Floats:
+    if name.endswith("_vel") and _is_zero(value):
+        return np.zeros(3)
+    try:
+        array = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise InvalidInputError(name, value, "expected numbers of shape (..., 3)") from error
+    if array.ndim == 0:
+        raise InvalidInputError(name, value, "expected shape (..., 3)")
+    if array.shape[-1] != 3:
+        raise InvalidInputError(name, value, f"expected shape (..., 3), got {array.shape}")
+    if not np.isfinite(array).all():
+        raise InvalidInputError(name, value, "contains NaN or infinite values")
+    return array
+
+
+# --------------------------------------------------------------------------- scalar kernel
+
+
+def _scalar_ds(
+    d0: tuple[float, float, float],
+    w: tuple[float, float, float],
+    g: float,
+    p: SafetyIndexParams,
+    original: bool,
+) -> tuple[float, float, bool]:
+    """(DS, predicted distance, closing) of one state; mirrors :func:`_batch_ds` exactly."""
+    dx, dy, dz = d0
+    wx, wy, wz = w
+    dd = dx * dx + dy * dy + dz * dz
+    contact_ds = 2.0 if original else p.k0
+    if dd == 0.0:
+        return contact_ds, 0.0, True
+    # Closest approach of the unaccelerated relative motion within [0, dt].
+    c = dx * wx + dy * wy + dz * wz
+    t = 0.0
+    if c < 0.0:
+        ww = wx * wx + wy * wy + wz * wz
+        t = p.dt if ww == 0.0 else -c / ww  # ww can underflow to 0 while c < 0
+        if t > p.dt:
+            t = p.dt
+    ex = dx + wx * t
+    ey = dy + wy * t
+    ez = dz + wz * t
+    e = math.sqrt(ex * ex + ey * ey + ez * ez)
+    reach = 0.5 * p.max_human_accel * p.dt * p.dt
+    if not e > reach:
+        return contact_ds, 0.0, True
+    dist = e - reach
+    # Worst-case relative velocity: the human accelerates at A_h toward the robot for dt.
+    k = p.max_human_accel * p.dt / math.sqrt(dd)
+    vx = wx - k * dx
+    vy = wy - k * dy
+    vz = wz - k * dz
+    closing = dx * vx + dy * vy + dz * vz < 0.0
+    impact = p.mass * math.sqrt(vx * vx + vy * vy + vz * vz)
+    f_g = float(np.exp(-(dist * dist) / (2.0 * p.gaussian_sigma * p.gaussian_sigma)))
+    arg = impact * f_g if original else (impact * p.k1 + f_g * p.k2) * g
+    if not closing:
+        arg = (1.0 - p.rho) * arg
+    ds = 1.0 / (1.0 + float(np.exp(-p.sigmoid_gain * (arg - p.sigmoid_offset))))
+    if not 0.0 <= ds <= 1.0:  # numerical breakdown (overflow) counts as the worst case
+        return contact_ds, dist, True
+    return ds, dist, closing
+
+
+# --------------------------------------------------------------------------- batch kernel
+
+
+def _batch_ds(
+    d0: Floats,
+    w: Floats,
+    g: float,
+    p: SafetyIndexParams,
+    original: bool,
+) -> tuple[Floats, Floats, NDArray[np.bool_]]:
+    """(DS, predicted distance, closing) for ``d0``, ``w`` laid out as ``(3, N)``."""
+    with np.errstate(all="ignore"):  # contact rows produce inf/NaN, overwritten at the end
+        return _batch_ds_unguarded(d0, w, g, p, original)
+
+
+def _batch_ds_unguarded(
+    d0: Floats,
+    w: Floats,
+    g: float,
+    p: SafetyIndexParams,
+    original: bool,
+) -> tuple[Floats, Floats, NDArray[np.bool_]]:
+    dx, dy, dz = d0
+    wx, wy, wz = w
+    dd = dx * dx
+    dd += dy * dy
+    dd += dz * dz
+    c = dx * wx
+    c += dy * wy
+    c += dz * wz
+    ww = wx * wx
+    ww += wy * wy
+    ww += wz * wz
+    approaching = c < 0.0
+    t = np.where(approaching, p.dt, 0.0)
+    np.divide(-c, ww, out=t, where=approaching & (ww != 0.0))
+    np.minimum(t, p.dt, out=t)
+    ex = dx + wx * t
+    ey = dy + wy * t
+    ez = dz + wz * t
+    e = ex * ex
+    e += ey * ey
+    e += ez * ez
+    np.sqrt(e, out=e)
+    reach = 0.5 * p.max_human_accel * p.dt * p.dt
+    dist = e - reach
+    k = np.sqrt(dd)
+    np.divide(p.max_human_accel * p.dt, k, out=k)
+    vx = wx - k * dx
+    vy = wy - k * dy
+    vz = wz - k * dz
+    closing = dx * vx
+    closing += dy * vy
+    closing += dz * vz
+    closing_mask = closing < 0.0
+    impact = vx * vx
+    impact += vy * vy
+    impact += vz * vz
+    np.sqrt(impact, out=impact)
+    impact *= p.mass
+    f_g = -(dist * dist) / (2.0 * p.gaussian_sigma * p.gaussian_sigma)
+    np.exp(f_g, out=f_g)
+    if original:
+        arg = impact * f_g
+    else:
+        impact *= p.k1
+        f_g *= p.k2
+        arg = impact + f_g
+        arg *= g
+    arg = np.where(closing_mask, arg, (1.0 - p.rho) * arg)
+    arg -= p.sigmoid_offset
+    arg *= -p.sigmoid_gain
+    np.exp(arg, out=arg)
+    arg += 1.0
+    ds = np.divide(1.0, arg, out=arg)
+    contact_ds = 2.0 if original else p.k0
+    contact = (dd == 0.0) | ~(e > reach)
+    dist[contact] = 0.0
+    contact |= ~((ds >= 0.0) & (ds <= 1.0))  # numerical breakdown counts as the worst case
+    ds[contact] = contact_ds
+    closing_mask |= contact
+    return ds, dist, closing_mask
+
+
+# --------------------------------------------------------------------------- dispatch
+
+
+def _evaluate(
+    human_pos: ArrayLike,
+    robot_pos: ArrayLike,
+    human_vel: ArrayLike,
+    robot_vel: ArrayLike,
+    gpt_factor: float,
+    params: SafetyIndexParams | None,
+    original: bool,
+) -> tuple[Any, Any, Any, Any]:
+    """Return (DS, predicted distance, closing, current distance) for one state or a batch."""
+    p = DEFAULT_PARAMS if params is None else params
+    if not isinstance(p, SafetyIndexParams):
+        raise InvalidInputError("params", params, "expected a SafetyIndexParams")
+    g = 1.0 if original else clamp_gpt_factor(gpt_factor)
+    xh = _vector3("human_pos", human_pos)
+    xr = _vector3("robot_pos", robot_pos)
+    vh = _vector3("human_vel", human_vel)
+    vr = _vector3("robot_vel", robot_vel)
+    if xh is not None and xr is not None and vh is not None and vr is not None:
+        d0 = (xh[0] - xr[0], xh[1] - xr[1], xh[2] - xr[2])
+        w = (vh[0] - vr[0], vh[1] - vr[1], vh[2] - vr[2])
+        ds, dist, closing = _scalar_ds(d0, w, g, p, original)
+        current = math.sqrt(d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2])
+        return ds, dist, closing, current
+    arrays = [
+        _batch(name, value)
+        for name, value in (
+            ("human_pos", human_pos),
+            ("robot_pos", robot_pos),
+            ("human_vel", human_vel),
+            ("robot_vel", robot_vel),
+        )
+    ]
+    try:
+        shape = np.broadcast_shapes(*(a.shape for a in arrays))
+    except ValueError as error:
+        shapes = ", ".join(str(a.shape) for a in arrays)
+        raise InvalidInputError("human_pos", shapes, "shapes do not broadcast") from error
+    lead = shape[:-1]
+    n = math.prod(lead)
+    # One conversion to the streaming (3, N) layout: d0 and w are the only buffers of input size.
+    d0_t = np.empty((3, n))
+    w_t = np.empty((3, n))
+    np.subtract(
+        np.broadcast_to(arrays[0], shape).reshape(n, 3).T,
+        np.broadcast_to(arrays[1], shape).reshape(n, 3).T,
+        out=d0_t,
+    )
+    np.subtract(
+        np.broadcast_to(arrays[2], shape).reshape(n, 3).T,
+        np.broadcast_to(arrays[3], shape).reshape(n, 3).T,
+        out=w_t,
+    )
+    current = np.sqrt(d0_t[0] * d0_t[0] + d0_t[1] * d0_t[1] + d0_t[2] * d0_t[2])
+    ds_b, dist_b, closing_b = _batch_ds(d0_t, w_t, g, p, original)
+    return (
+        ds_b.reshape(lead),
+        dist_b.reshape(lead),
+        closing_b.reshape(lead),
+        current.reshape(lead),
+    )
+
+
+def danger_score(
+    human_pos: ArrayLike,
+    robot_pos: ArrayLike,
+    human_vel: ArrayLike = 0,
+    robot_vel: ArrayLike = 0,
+    *,
+    gpt_factor: float = 1.0,
+    params: SafetyIndexParams | None = None,
+) -> Any:
+    """Danger score of Eq. 3.4 at the state predicted by Alg. 2, in [0, 1].
+
+    Args:
+        human_pos: closest human part x_h, shape ``(3,)`` or ``(..., 3)`` [m].
+        robot_pos: robot point x_r (end effector or closest arm point) [m].
+        human_vel: velocity v_h of that human part [m/s]; ``0`` for still.
+        robot_vel: commanded robot velocity v_r* [m/s]; ``0`` for still.
+        gpt_factor: GPT_f in [0, 2] (clamped with a warning outside).
+        params: constants; defaults to :class:`SafetyIndexParams()`.
+
+    Returns:
+        A float for one state, an array of shape ``(...)`` for a batch.
+    """
+    return _evaluate(human_pos, robot_pos, human_vel, robot_vel, gpt_factor, params, False)[0]
+
+
+def safety_index(
+    human_pos: ArrayLike,
+    robot_pos: ArrayLike,
+    human_vel: ArrayLike = 0,
+    robot_vel: ArrayLike = 0,
+    *,
+    gpt_factor: float = 1.0,
+    params: SafetyIndexParams | None = None,
+) -> Any:
+    """Modified Safety Index of Alg. 2: ``SI = |DS - 1|`` in [0, 1], 0 most dangerous.
+
+    Same arguments as :func:`danger_score`.
+    """
+    ds = _evaluate(human_pos, robot_pos, human_vel, robot_vel, gpt_factor, params, False)[0]
+    if isinstance(ds, float):
+        return abs(ds - 1.0)
+    return np.abs(ds - 1.0)
+
+
+def original_danger_score(
+    human_pos: ArrayLike,
+    robot_pos: ArrayLike,
+    human_vel: ArrayLike = 0,
+    robot_vel: ArrayLike = 0,
+    *,
+    params: SafetyIndexParams | None = None,
+) -> Any:
+    """Danger score of the original index, Eq. 3.3 (product of ||J|| and f_G; 2 at contact)."""
+    return _evaluate(human_pos, robot_pos, human_vel, robot_vel, 1.0, params, True)[0]
+
+
+def original_safety_index(
+    human_pos: ArrayLike,
+    robot_pos: ArrayLike,
+    human_vel: ArrayLike = 0,
+    robot_vel: ArrayLike = 0,
+    *,
+    params: SafetyIndexParams | None = None,
+) -> Any:
+    """Safety index of Alg. 1: ``SI = -DS`` with DS of Eq. 3.3, in [-2, 0]."""
+    ds = _evaluate(human_pos, robot_pos, human_vel, robot_vel, 1.0, params, True)[0]
+    return -ds
+
+
+def assess(
+    human_pos: ArrayLike,
+    robot_pos: ArrayLike,
+    human_vel: ArrayLike = 0,
+    robot_vel: ArrayLike = 0,
+    *,
+    gpt_factor: float = 1.0,
+    params: SafetyIndexParams | None = None,
+) -> SafetyAssessment:
+    """Evaluate one state and explain it (SI, DS, speed scale, stop flag, distances).
+
+    Raises:
+        InvalidInputError: a batch was given (use the array functions) or the input is invalid.
+    """
+    p = DEFAULT_PARAMS if params is None else params
+    g = clamp_gpt_factor(gpt_factor)
+    ds, dist, closing, current = _evaluate(
+        human_pos, robot_pos, human_vel, robot_vel, g, p, False
+    )
+    if not isinstance(ds, float):
+        raise InvalidInputError("human_pos", np.shape(human_pos), "assess() takes one state")
+    si = abs(ds - 1.0)
+    return SafetyAssessment(
+        si=si,
+        ds=ds,
+        speed_scale=float(speed_scale(si, params=p)),
+        stop=ds > p.stop_ds,
+        distance=current,
+        predicted_distance=dist,
+        closing=bool(closing),
+        gpt_factor=g,
+    )
+
+
+def safety_index_or_stop(
+    human_pos: Any,
+    robot_pos: Any,
+    human_vel: Any = 0,
+    robot_vel: Any = 0,
+    *,
+    gpt_factor: Any = 1.0,
+    params: SafetyIndexParams | None = None,
+) -> float:
+    """Control-loop form of :func:`safety_index` for one state: never raises, never moves.
+
+    Any invalid state (NaN, infinite, missing or misshaped data, a non-numeric GPT_f) gives
+    ``SI = 0``, which :func:`speed_scale` maps to a stop.
+
+    Returns:
+        SI in [0, 1] for a valid single state, else 0.0.
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", GptFactorClampedWarning)
+            si = safety_index(
+                human_pos, robot_pos, human_vel, robot_vel, gpt_factor=gpt_factor, params=params
+            )
+    except Exception:  # the control loop must stop, not crash
+        return 0.0
+    if not isinstance(si, float) or not 0.0 <= si <= 1.0:
+        return 0.0
+    return si
+
+
+# --------------------------------------------------------------------------- WHA
+
+
+def worst_human_action(
+    human_pos: ArrayLike,
+    robot_pos: ArrayLike,
+    human_vel: ArrayLike = 0,
+    robot_vel: ArrayLike = 0,
+    *,
+    params: SafetyIndexParams | None = None,
+    horizon: ArrayLike | None = None,
+) -> Floats:
+    """Worst human action of Eq. 3.2 in closed form.
+
+    Minimises the predicted distance ``||x_h + v_h t + a t^2 / 2 - (x_r + v_r t)||`` at the
+    horizon ``t`` over ``||a|| <= A_h``: the unconstrained minimiser ``a* = -2 e / t^2`` (with
+    ``e`` the displacement predicted without acceleration) projected onto the ball.
+
+    Args:
+        human_pos, robot_pos, human_vel, robot_vel: as in :func:`danger_score`.
+        params: constants (A_h, dt).
+        horizon: prediction horizon t [s]; defaults to ``params.dt``.
+
+    Returns:
+        The acceleration a_h, shape ``(..., 3)`` [m/s^2].
+    """
+    p = DEFAULT_PARAMS if params is None else params
+    xh, xr, vh, vr = (
+        _batch(n, v)
+        for n, v in (
+            ("human_pos", human_pos),
+            ("robot_pos", robot_pos),
+            ("human_vel", human_vel),
+            ("robot_vel", robot_vel),
+        )
+    )
+    t = np.asarray(p.dt if horizon is None else horizon, dtype=np.float64)
+    if not np.isfinite(t).all() or (t <= 0).any():
+        raise InvalidInputError("horizon", horizon, "must be finite and > 0")
+    t = t[..., None]
+    e = (xh - xr) + (vh - vr) * t
+    norm = np.linalg.norm(e, axis=-1, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        unconstrained = -2.0 * e / (t * t)
+        projected = np.where(norm > 0, -p.max_human_accel * e / np.where(norm > 0, norm, 1), 0)
+    inside = np.linalg.norm(unconstrained, axis=-1, keepdims=True) <= p.max_human_accel
+    result: Floats = np.where(inside, unconstrained, projected)
+    return result
+
+
+# --------------------------------------------------------------------------- speed scale
+
+
+def speed_scale(si: Any, *, params: SafetyIndexParams | None = None) -> Any:
+    """Speed scale V_in = m(SI) of Eq. 3.15, in [0, 1].
+
+    Zero while ``SI <= 1 - stop_ds`` (DS > 0.8 stops the arm, Section 3.5), then a smoothstep
+    up to 1 at ``full_speed_si``. NaN maps to 0 (stop).
+
+    Args:
+        si: safety index, a float or an array.
+        params: constants (stop_ds, full_speed_si).
+
+    Returns:
+        A float for a float, an array for an array.
+    """
+    p = DEFAULT_PARAMS if params is None else params
+    lo = p.stop_si
+    span = p.full_speed_si - lo
+    if isinstance(si, (float, int)) and not isinstance(si, bool):
+        x = (float(si) - lo) / span
+        if not x > 0.0:  # also catches NaN
+            return 0.0
+        if x >= 1.0:
+            return 1.0
+        return x * x * (3.0 - 2.0 * x)
+    arr = np.asarray(si, dtype=np.float64)
+    ramp = np.clip((arr - lo) / span, 0.0, 1.0)
+    out = np.where(np.isfinite(arr), ramp * ramp * (3.0 - 2.0 * ramp), 0.0)
+    if out.ndim == 0:
+        return float(out)
+    return out
