@@ -1,0 +1,138 @@
+"""Backends named on the command line: ``--llm SPEC [--base-url URL]``.
+
+=======================  ==================================================================
+SPEC                     backend
+=======================  ==================================================================
+``offline``              None: the deterministic offline interpreter (no model, no network)
+``openai:MODEL``         :class:`~gptally.llm.OpenAICompatibleLLM` (MODEL may contain ``:``,
+                         e.g. ``openai:llama3.1:8b`` for Ollama)
+``replay:FILE``          :class:`~gptally.llm.ReplayLLM` on the transcript FILE; when FILE is
+                         no existing path, the transcript ``gptally/data/replay/FILE.jsonl``
+                         shipped in the package (e.g. ``replay:thesis``)
+``local:PATH``           :class:`~gptally.llm.LlamaCppLLM` on a GGUF file (extra ``local``)
+=======================  ==================================================================
+
+Every command that talks to a model shares :func:`add_llm_arguments` and
+:func:`llm_from_args`, so the flags mean the same everywhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+from importlib import resources
+from pathlib import Path
+
+from gptally.errors import ConfigError
+from gptally.llm.base import LLM
+from gptally.llm.replay import ReplayLLM
+
+__all__ = [
+    "OFFLINE",
+    "add_llm_arguments",
+    "bundled_transcripts",
+    "llm_from_args",
+    "llm_from_spec",
+]
+
+OFFLINE = "offline"
+"""The spec of the offline interpreter (the default)."""
+
+_USAGE = "expected offline, openai:MODEL, replay:FILE or local:PATH"
+
+
+def bundled_transcripts() -> list[str]:
+    """Names of the replay transcripts shipped in ``gptally/data/replay/``."""
+    folder = resources.files("gptally") / "data" / "replay"
+    try:
+        return sorted(
+            entry.name[: -len(".jsonl")]
+            for entry in folder.iterdir()
+            if entry.name.endswith(".jsonl") and entry.is_file()
+        )
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+
+
+def _replay(target: str) -> ReplayLLM:
+    path = Path(target).expanduser()
+    if path.exists():
+        return ReplayLLM(path)
+    if "/" not in target and "\\" not in target:
+        name = target[: -len(".jsonl")] if target.endswith(".jsonl") else target
+        resource = resources.files("gptally") / "data" / "replay" / f"{name}.jsonl"
+        if resource.is_file():
+            text = resource.read_text(encoding="utf-8")
+            return ReplayLLM.from_lines(
+                text.splitlines(), source=f"gptally/data/replay/{name}.jsonl"
+            )
+    bundled = ", ".join(bundled_transcripts()) or "none"
+    raise ConfigError(
+        f"replay transcript {target!r} not found (no such file; bundled transcripts: {bundled})"
+    )
+
+
+def llm_from_spec(
+    spec: str,
+    *,
+    base_url: str | None = None,
+    api_key: str | None = None,
+    timeout_s: float | None = None,
+) -> LLM | None:
+    """The backend a ``--llm`` SPEC names (see the module table); None means offline.
+
+    Args:
+        spec: ``offline``, ``openai:MODEL``, ``replay:FILE`` or ``local:PATH``.
+        base_url: server URL for ``openai:`` (default from the environment).
+        api_key: API key for ``openai:`` (default from the environment).
+        timeout_s: per-attempt timeout for ``openai:`` [s] (default 30 s).
+
+    Raises:
+        ConfigError: unknown or incomplete spec, missing transcript, invalid base URL.
+        BackendNotInstalledError: ``local:`` without llama-cpp-python.
+    """
+    text = spec.strip() if isinstance(spec, str) else ""
+    if text == OFFLINE:
+        return None
+    kind, sep, target = text.partition(":")
+    target = target.strip()
+    if not sep or kind not in ("openai", "replay", "local"):
+        raise ConfigError(f"unknown --llm spec {spec!r}: {_USAGE}")
+    if not target:
+        raise ConfigError(
+            f"--llm {spec!r} names no {'MODEL' if kind == 'openai' else kind}: {_USAGE}"
+        )
+    if kind == "openai":
+        from gptally.llm.openai import OpenAICompatibleLLM
+
+        if timeout_s is None:
+            return OpenAICompatibleLLM(model=target, base_url=base_url, api_key=api_key)
+        return OpenAICompatibleLLM(
+            model=target, base_url=base_url, api_key=api_key, timeout_s=timeout_s
+        )
+    if kind == "replay":
+        return _replay(target)
+    from gptally.llm.local import LlamaCppLLM
+
+    return LlamaCppLLM(target)
+
+
+def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--llm SPEC`` (default ``offline``) and ``--base-url URL`` to ``parser``."""
+    parser.add_argument(
+        "--llm",
+        metavar="SPEC",
+        default=OFFLINE,
+        help=f"language backend: {_USAGE} (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--base-url",
+        metavar="URL",
+        default=None,
+        help="OpenAI-compatible server URL including /v1 for --llm openai:MODEL "
+        "(default: $GPTALLY_BASE_URL, $OPENAI_BASE_URL, then https://api.openai.com/v1)",
+    )
+
+
+def llm_from_args(args: argparse.Namespace) -> LLM | None:
+    """The backend named by parsed :func:`add_llm_arguments` flags (None = offline)."""
+    return llm_from_spec(getattr(args, "llm", OFFLINE), base_url=getattr(args, "base_url", None))

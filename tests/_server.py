@@ -1,0 +1,211 @@
+"""A real loopback HTTP server with scripted behaviour, for the backend tests.
+
+The server listens on 127.0.0.1 (port 0: the OS picks a free one) in a background thread
+and answers each request with the next :class:`Reply` of its script (the last one repeats),
+or with what a callable returns for the recorded request. Every request is recorded.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import socket
+import struct
+import threading
+import time
+import wave
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from typing import Any, NamedTuple
+
+__all__ = [
+    "LoopbackServer",
+    "Recorded",
+    "Reply",
+    "chat_completion",
+    "closed_port_url",
+    "wav_bytes",
+]
+
+
+@dataclass(frozen=True)
+class Reply:
+    """One scripted answer.
+
+    Attributes:
+        status: HTTP status code.
+        body: bytes, text, or a JSON-serialisable object.
+        headers: extra response headers.
+        delay_s: wait before answering [s].
+        trickle_s: if set, send the body one byte at a time with this pause [s].
+        drop: close the connection without answering.
+    """
+
+    status: int = 200
+    body: Any = b""
+    headers: Mapping[str, str] = field(default_factory=dict)
+    delay_s: float = 0.0
+    trickle_s: float | None = None
+    drop: bool = False
+
+    def encoded(self) -> tuple[bytes, str]:
+        if isinstance(self.body, bytes):
+            return self.body, "application/octet-stream"
+        if isinstance(self.body, str):
+            return self.body.encode(), "text/plain; charset=utf-8"
+        return json.dumps(self.body).encode(), "application/json"
+
+
+class Recorded(NamedTuple):
+    """One request the server received."""
+
+    method: str
+    path: str
+    headers: dict[str, str]
+    body: bytes
+    time: float
+
+    def json(self) -> Any:
+        return json.loads(self.body)
+
+
+Script = Reply | Callable[[Recorded], Reply]
+
+
+def chat_completion(
+    text: str | None = "ok",
+    *,
+    model: str = "test-model",
+    usage: Mapping[str, Any] | None = None,
+    choices: list[Any] | None = None,
+) -> dict[str, Any]:
+    """An OpenAI-style chat-completion body."""
+    body: dict[str, Any] = {
+        "id": "chatcmpl-1",
+        "object": "chat.completion",
+        "model": model,
+        "choices": choices
+        if choices is not None
+        else [{"index": 0, "message": {"role": "assistant", "content": text}}],
+    }
+    if usage is not None:
+        body["usage"] = dict(usage)
+    return body
+
+
+class LoopbackServer:
+    """A scripted HTTP server on 127.0.0.1 (use as a context manager or call close())."""
+
+    def __init__(self, *script: Script) -> None:
+        self.requests: list[Recorded] = []
+        self._script: list[Script] = list(script) or [Reply(body=chat_completion())]
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        owner = self
+
+        class Handler(BaseHTTPRequestHandler):
+            protocol_version = "HTTP/1.1"
+
+            def log_message(self, format: str, *args: Any) -> None:
+                pass
+
+            def do_POST(self) -> None:
+                length = int(self.headers.get("Content-Length") or 0)
+                body = self.rfile.read(length) if length else b""
+                record = Recorded(
+                    self.command,
+                    self.path,
+                    {k.lower(): v for k, v in self.headers.items()},
+                    body,
+                    time.monotonic(),
+                )
+                reply = owner._next(record)
+                if reply.delay_s and owner._stop.wait(reply.delay_s):
+                    return
+                if reply.drop:
+                    self.close_connection = True
+                    self.connection.shutdown(socket.SHUT_RDWR)
+                    return
+                payload, content_type = reply.encoded()
+                self.send_response(reply.status)
+                headers = {"Content-Type": content_type, **dict(reply.headers)}
+                for key, value in headers.items():
+                    self.send_header(key, value)
+                self.send_header("Content-Length", str(len(payload)))
+                self.end_headers()
+                if reply.trickle_s is None:
+                    self.wfile.write(payload)
+                    return
+                for i in range(len(payload)):
+                    self.wfile.write(payload[i : i + 1])
+                    self.wfile.flush()
+                    if owner._stop.wait(reply.trickle_s):
+                        return
+
+        class Server(ThreadingHTTPServer):
+            daemon_threads = True
+
+            def handle_error(self, request: Any, client_address: Any) -> None:
+                pass  # clients that time out break pipes; that is the point of the tests
+
+        self._server = Server(("127.0.0.1", 0), Handler)
+        self.port = self._server.server_address[1]
+        self._thread = threading.Thread(
+            target=self._server.serve_forever, args=(0.02,), daemon=True
+        )
+        self._thread.start()
+
+    @property
+    def url(self) -> str:
+        """Base URL including ``/v1``."""
+        return f"http://127.0.0.1:{self.port}/v1"
+
+    def script(self, *replies: Script) -> None:
+        """Replace the script (the last entry repeats)."""
+        with self._lock:
+            self._script = list(replies)
+
+    def _next(self, record: Recorded) -> Reply:
+        with self._lock:
+            self.requests.append(record)
+            entry = self._script[0] if len(self._script) == 1 else self._script.pop(0)
+        return entry(record) if callable(entry) else entry
+
+    def close(self) -> None:
+        self._stop.set()
+        self._server.shutdown()
+        self._server.server_close()
+        self._thread.join(timeout=2)
+
+    def __enter__(self) -> LoopbackServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def closed_port_url() -> str:
+    """A base URL on 127.0.0.1 where nothing listens (connections are refused)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    return f"http://127.0.0.1:{port}/v1"
+
+
+def wav_bytes(duration_s: float, *, rate: int = 16000, channels: int = 1, width: int = 2) -> bytes:
+    """A PCM WAV file of a 440 Hz tone (8- or 16-bit samples)."""
+    frames = round(duration_s * rate)
+    out = io.BytesIO()
+    with wave.open(out, "wb") as writer:
+        writer.setnchannels(channels)
+        writer.setsampwidth(width)
+        writer.setframerate(rate)
+        if width == 2:
+            samples = [int(8000 * math.sin(2 * math.pi * 440 * i / rate)) for i in range(frames)]
+            frame_data = b"".join(struct.pack("<h", s) * channels for s in samples)
+        else:
+            frame_data = bytes(i % 256 for i in range(frames) for _ in range(channels))
+        writer.writeframes(frame_data)
+    return out.getvalue()
