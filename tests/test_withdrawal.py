@@ -14,7 +14,6 @@ from gptally.errors import InvalidInputError, LLMTimeoutError, ParameterError
 from gptally.intents import Point3, SpatialMove, WithdrawRequest
 from gptally.llm.testing import ScriptedLLM
 from gptally.robot.ur5e import UR5e
-from gptally.workspace import DEFAULT_PARKING, withdrawal_angle
 from gptally.withdrawal import (
     DisengageReason,
     VirtualForceWithdrawal,
@@ -28,6 +27,7 @@ from gptally.withdrawal import (
     move_parking,
     virtual_forces,
 )
+from gptally.workspace import DEFAULT_PARKING, withdrawal_angle
 
 ARM = UR5e()
 Q0 = np.array(ARM.home, dtype=float)
