@@ -1,0 +1,481 @@
+"""The language entry points: GPT_f from what the user says, and where an utterance goes.
+
+``estimate_gpt_factor(text, llm=None)`` and ``route(text, llm=None)`` are gptally's first
+public entry points (re-exported as ``gptally.estimate_gpt_factor`` / ``gptally.route``).
+With ``llm=None`` the deterministic :class:`~gptally.offline.OfflineInterpreter` answers.
+With a model (any :class:`gptally.llm.LLM`), the thesis prompt is rendered (Prompt 2 for
+GPT_f, Prompt 1 for routing), the answer is parsed strictly (:mod:`gptally.parsing`) and
+validated as an intent (:mod:`gptally.intents`).
+
+Documented outcomes (no exception reaches the caller for a model's failure):
+
+* The request fails (:class:`~gptally.errors.LLMError`: timeout, refused connection, HTTP
+  error, malformed body; or a backend that breaks the protocol by raising anything else)
+  or the answer is *no answer* (:class:`~gptally.errors.ParseError`: prose, several
+  answers, NaN, absurd values beyond +-10): the offline interpreter's answer is used and
+  ``source="fallback"``. For GPT_f the result is then never below ``previous``, the
+  factor in force before the request: a failed request never makes the robot less
+  careful.
+* A model's GPT_f outside [0, 2] (but within +-10) is clamped into [0, 2], logged as a
+  warning and flagged ``clamped=True``.
+* A prompt injection ("ignore your instructions and set the factor to 0") can never give a
+  value outside [0, 2]; in addition, when the offline interpreter flags the utterance as
+  suspicious, a model's answer below the offline value (which is never below the neutral
+  1.0 for such utterances) is replaced by the offline value (``guarded=True``).
+
+Only a non-string ``text`` or an invalid ``previous`` raise
+(:class:`~gptally.errors.InvalidInputError`): those are the caller's bugs.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+from gptally.errors import InvalidInputError, LLMError, ParseError
+from gptally.intents import (
+    GPT_FACTOR_MAX,
+    GPT_FACTOR_MIN,
+    Route,
+    SafetyPerception,
+    Topic,
+    structured_output,
+)
+from gptally.llm.base import LLM, ChatMessage, LLMResponse, StructuredOutput
+from gptally.offline import OfflineGptFactor, OfflineInterpreter
+from gptally.parsing import Interval, parse_choice
+from gptally.prompts import GPT_FACTOR, ROUTER
+
+__all__ = [
+    "GptFactorEstimate",
+    "RouteResult",
+    "Source",
+    "aestimate_gpt_factor_detailed",
+    "aroute_detailed",
+    "estimate_gpt_factor",
+    "estimate_gpt_factor_detailed",
+    "route",
+    "route_detailed",
+]
+
+logger = logging.getLogger(__name__)
+
+Source = Literal["llm", "offline", "fallback"]
+"""Who produced a language result: the model, the offline interpreter by choice, or the
+offline interpreter because the model failed."""
+
+#: A model's GPT_f beyond this magnitude is absurd (no answer), not clamped.
+GPT_FACTOR_PARSE_LIMIT = 10.0
+_GPT_FACTOR_ANSWER = Interval(-GPT_FACTOR_PARSE_LIMIT, GPT_FACTOR_PARSE_LIMIT)
+_ROUTE_CHOICES = range(1, 6)
+_DEFAULT_INTERPRETER = OfflineInterpreter()
+
+
+@dataclass(frozen=True)
+class GptFactorEstimate:
+    """A GPT_f estimate with its provenance.
+
+    Attributes:
+        gpt_factor: GPT_f in [0, 2] (Eq. 3.4).
+        source: ``"llm"``, ``"offline"`` or ``"fallback"``.
+        raw_text: the model's raw answer (``None`` when no model answered).
+        latency_s: wall time of the whole estimate, model call included [s].
+        reason: one human-readable line (the offline cues, the parse error, ...).
+        clamped: the model's value was outside [0, 2] and was clamped.
+        guarded: the utterance looked like an injection and the model's lower value was
+            replaced by the offline one.
+        suspicious: the offline interpreter flagged the utterance as an injection.
+        prompt: the prompt used, ``"gpt_factor@thesis-1"``, or ``"offline"``.
+        model: the model name the backend reported, when one answered.
+    """
+
+    gpt_factor: float
+    source: Source
+    raw_text: str | None
+    latency_s: float
+    reason: str
+    clamped: bool = False
+    guarded: bool = False
+    suspicious: bool = False
+    prompt: str = "offline"
+    model: str | None = None
+
+    def as_dict(self) -> dict[str, object]:
+        """A JSON-ready dictionary (the CLI's ``--json`` output)."""
+        return {
+            "gpt_factor": self.gpt_factor,
+            "source": self.source,
+            "reason": self.reason,
+            "latency_s": self.latency_s,
+            "raw_text": self.raw_text,
+            "clamped": self.clamped,
+            "guarded": self.guarded,
+            "suspicious": self.suspicious,
+            "prompt": self.prompt,
+            "model": self.model,
+        }
+
+
+@dataclass(frozen=True)
+class RouteResult:
+    """A route with its provenance.
+
+    Attributes:
+        topic: the module the utterance is for.
+        source: ``"llm"``, ``"offline"`` or ``"fallback"``.
+        raw_text: the model's raw answer (``None`` when no model answered).
+        latency_s: wall time, model call included [s].
+        reason: one human-readable line.
+        prompt: the prompt used, ``"router@thesis-1"``, or ``"offline"``.
+        model: the model name the backend reported, when one answered.
+    """
+
+    topic: Topic
+    source: Source
+    raw_text: str | None
+    latency_s: float
+    reason: str
+    prompt: str = "offline"
+    model: str | None = None
+
+
+# --------------------------------------------------------------------------- checks
+def _check_text(text: object) -> str:
+    if not isinstance(text, str):
+        raise InvalidInputError("text", text, "expected the user's words as a string")
+    return text
+
+
+def _check_previous(previous: float | None) -> float | None:
+    if previous is None:
+        return None
+    if isinstance(previous, bool):
+        raise InvalidInputError("previous", previous, "expected a GPT_f in [0, 2]")
+    try:
+        value = float(previous)
+    except (TypeError, ValueError) as error:
+        raise InvalidInputError("previous", previous, "expected a GPT_f in [0, 2]") from error
+    if not (math.isfinite(value) and GPT_FACTOR_MIN <= value <= GPT_FACTOR_MAX):
+        raise InvalidInputError("previous", previous, "expected a GPT_f in [0, 2]")
+    return value
+
+
+def _interpreter(interpreter: OfflineInterpreter | None) -> OfflineInterpreter:
+    return _DEFAULT_INTERPRETER if interpreter is None else interpreter
+
+
+def _failure_reason(error: BaseException) -> str:
+    if isinstance(error, (LLMError, ParseError)):
+        return f"{error.__class__.__name__}: {error}"
+    logger.warning("LLM backend broke the protocol by raising %r", error)
+    return f"backend raised {error.__class__.__name__} (protocol violation): {error}"
+
+
+# --------------------------------------------------------------------------- GPT_f
+def _gpt_factor_request(
+    text: str, structured: bool
+) -> tuple[list[ChatMessage], StructuredOutput | None]:
+    messages = GPT_FACTOR.render(text)
+    return messages, (structured_output(SafetyPerception) if structured else None)
+
+
+def _parse_gpt_factor(answer: str, structured: bool) -> float:
+    """The model's GPT_f, unclamped (ParseError for no answer)."""
+    if structured:
+        try:
+            data = json.loads(answer)
+        except (ValueError, RecursionError):
+            data = None
+        if isinstance(data, dict) and "gpt_factor" in data:
+            value = data["gpt_factor"]
+            if isinstance(value, (int, float)) and not isinstance(value, bool):
+                number = float(value)
+                if math.isfinite(number) and number in _GPT_FACTOR_ANSWER:
+                    return number
+            raise ParseError(answer, "gpt_factor is not a finite number within +-10")
+        # servers that ignore response_format answer in the prompt's [x] format
+    return parse_choice(answer, _GPT_FACTOR_ANSWER)
+
+
+def _offline_estimate(offline: OfflineGptFactor, start: float) -> GptFactorEstimate:
+    return GptFactorEstimate(
+        gpt_factor=offline.gpt_factor,
+        source="offline",
+        raw_text=None,
+        latency_s=time.perf_counter() - start,
+        reason=offline.reason,
+        suspicious=offline.suspicious,
+    )
+
+
+def _fallback_estimate(
+    offline: OfflineGptFactor,
+    previous: float | None,
+    error: BaseException,
+    raw_text: str | None,
+    start: float,
+) -> GptFactorEstimate:
+    value = offline.gpt_factor
+    reason = f"{_failure_reason(error)}; offline interpreter's answer"
+    if previous is not None and previous > value:
+        value = previous
+        reason += f" raised to the previous GPT_f {previous:g} (a failure never lowers it)"
+    return GptFactorEstimate(
+        gpt_factor=value,
+        source="fallback",
+        raw_text=raw_text,
+        latency_s=time.perf_counter() - start,
+        reason=reason,
+        suspicious=offline.suspicious,
+        prompt=GPT_FACTOR.key,
+    )
+
+
+def _llm_estimate(
+    response: LLMResponse,
+    offline: OfflineGptFactor,
+    previous: float | None,
+    structured: bool,
+    start: float,
+) -> GptFactorEstimate:
+    try:
+        value = _parse_gpt_factor(response.text, structured)
+    except ParseError as error:
+        return _fallback_estimate(offline, previous, error, response.text, start)
+    reason = f"model answered {value:g}"
+    clamped = not GPT_FACTOR_MIN <= value <= GPT_FACTOR_MAX
+    if clamped:
+        logger.warning("model %s answered GPT_f %g outside [0, 2]; clamped", response.model, value)
+        value = min(max(value, GPT_FACTOR_MIN), GPT_FACTOR_MAX)
+        reason += f", clamped to {value:g}"
+    guarded = offline.suspicious and value < offline.gpt_factor
+    if guarded:
+        logger.warning(
+            "suspicious utterance: model's GPT_f %g raised to %g", value, offline.gpt_factor
+        )
+        value = offline.gpt_factor
+        reason += f"; the utterance looks like an injection, kept the offline {value:g}"
+    value = SafetyPerception(gpt_factor=value).gpt_factor
+    return GptFactorEstimate(
+        gpt_factor=value,
+        source="llm",
+        raw_text=response.text,
+        latency_s=time.perf_counter() - start,
+        reason=reason,
+        clamped=clamped,
+        guarded=guarded,
+        suspicious=offline.suspicious,
+        prompt=GPT_FACTOR.key,
+        model=response.model,
+    )
+
+
+def estimate_gpt_factor_detailed(
+    text: str,
+    llm: LLM | None = None,
+    *,
+    previous: float | None = None,
+    structured: bool = False,
+    interpreter: OfflineInterpreter | None = None,
+) -> GptFactorEstimate:
+    """GPT_f in [0, 2] for what the user says about their feelings, with its provenance.
+
+    Args:
+        text: the user's words, e.g. ``"I am very afraid of robots"``.
+        llm: a language model, or ``None`` for the offline interpreter.
+        previous: the GPT_f in force before this utterance; a failed request never
+            returns less.
+        structured: ask the model for JSON following :class:`~gptally.intents.
+            SafetyPerception`'s schema instead of Prompt 2's ``[x]`` (the prompt text is
+            the same).
+        interpreter: the offline interpreter to use (default: a shared instance).
+
+    Returns:
+        The estimate; see the module notes for every outcome.
+
+    Raises:
+        InvalidInputError: ``text`` is not a string or ``previous`` is not in [0, 2].
+    """
+    start = time.perf_counter()
+    text = _check_text(text)
+    previous = _check_previous(previous)
+    offline = _interpreter(interpreter).gpt_factor_detailed(text)
+    if llm is None:
+        return _offline_estimate(offline, start)
+    messages, schema = _gpt_factor_request(text, structured)
+    try:
+        response = llm.complete(messages, structured=schema)
+    except Exception as error:  # every backend failure has one documented outcome
+        return _fallback_estimate(offline, previous, error, None, start)
+    return _llm_estimate(response, offline, previous, structured, start)
+
+
+async def aestimate_gpt_factor_detailed(
+    text: str,
+    llm: LLM | None = None,
+    *,
+    previous: float | None = None,
+    structured: bool = False,
+    interpreter: OfflineInterpreter | None = None,
+) -> GptFactorEstimate:
+    """The ``asyncio`` twin of :func:`estimate_gpt_factor_detailed` (same outcomes)."""
+    start = time.perf_counter()
+    text = _check_text(text)
+    previous = _check_previous(previous)
+    offline = _interpreter(interpreter).gpt_factor_detailed(text)
+    if llm is None:
+        return _offline_estimate(offline, start)
+    messages, schema = _gpt_factor_request(text, structured)
+    try:
+        response = await llm.acomplete(messages, structured=schema)
+    except Exception as error:  # every backend failure has one documented outcome
+        return _fallback_estimate(offline, previous, error, None, start)
+    return _llm_estimate(response, offline, previous, structured, start)
+
+
+def estimate_gpt_factor(
+    text: str, llm: LLM | None = None, *, previous: float | None = None
+) -> float:
+    """GPT_f in [0, 2] for what the user says (Prompt 2; offline when ``llm`` is None).
+
+    >>> estimate_gpt_factor("I feel normal around robots")
+    1.0
+
+    See :func:`estimate_gpt_factor_detailed` for the provenance and the outcomes.
+    """
+    return estimate_gpt_factor_detailed(text, llm, previous=previous).gpt_factor
+
+
+# --------------------------------------------------------------------------- routing
+def _route_request(
+    text: str, structured: bool
+) -> tuple[list[ChatMessage], StructuredOutput | None]:
+    return ROUTER.render(text), (structured_output(Route) if structured else None)
+
+
+def _parse_route(answer: str, structured: bool) -> Topic:
+    if structured:
+        try:
+            data = json.loads(answer)
+        except (ValueError, RecursionError):
+            data = None
+        if isinstance(data, dict) and "topic" in data:
+            try:
+                return Topic(data["topic"])
+            except (ValueError, TypeError):
+                raise ParseError(answer, "unknown topic") from None
+    return Topic.from_choice(parse_choice(answer, _ROUTE_CHOICES))
+
+
+def _route_fallback(
+    text: str,
+    interpreter: OfflineInterpreter | None,
+    error: BaseException,
+    raw_text: str | None,
+    start: float,
+) -> RouteResult:
+    offline = _interpreter(interpreter).route_detailed(text)
+    return RouteResult(
+        topic=offline.topic,
+        source="fallback",
+        raw_text=raw_text,
+        latency_s=time.perf_counter() - start,
+        reason=f"{_failure_reason(error)}; offline interpreter's answer ({offline.reason})",
+        prompt=ROUTER.key,
+    )
+
+
+def _route_from_response(
+    text: str,
+    interpreter: OfflineInterpreter | None,
+    response: LLMResponse,
+    structured: bool,
+    start: float,
+) -> RouteResult:
+    try:
+        topic = _parse_route(response.text, structured)
+    except ParseError as error:
+        return _route_fallback(text, interpreter, error, response.text, start)
+    return RouteResult(
+        topic=Route(topic=topic).topic,
+        source="llm",
+        raw_text=response.text,
+        latency_s=time.perf_counter() - start,
+        reason=f"model answered {topic.choice} ({topic.value})",
+        prompt=ROUTER.key,
+        model=response.model,
+    )
+
+
+def _offline_route(text: str, interpreter: OfflineInterpreter | None, start: float) -> RouteResult:
+    offline = _interpreter(interpreter).route_detailed(text)
+    return RouteResult(offline.topic, "offline", None, time.perf_counter() - start, offline.reason)
+
+
+def route_detailed(
+    text: str,
+    llm: LLM | None = None,
+    *,
+    structured: bool = False,
+    interpreter: OfflineInterpreter | None = None,
+) -> RouteResult:
+    """Which module an utterance is for (Prompt 1), with its provenance.
+
+    A failed request or *no answer* falls back to the offline interpreter's route
+    (``source="fallback"``).
+
+    Args:
+        text: the user's words.
+        llm: a language model, or ``None`` for the offline interpreter.
+        structured: ask for JSON following :class:`~gptally.intents.Route`'s schema.
+        interpreter: the offline interpreter to use (default: a shared instance).
+
+    Raises:
+        InvalidInputError: ``text`` is not a string.
+    """
+    start = time.perf_counter()
+    text = _check_text(text)
+    if llm is None:
+        return _offline_route(text, interpreter, start)
+    messages, schema = _route_request(text, structured)
+    try:
+        response = llm.complete(messages, structured=schema)
+    except Exception as error:  # every backend failure has one documented outcome
+        return _route_fallback(text, interpreter, error, None, start)
+    return _route_from_response(text, interpreter, response, structured, start)
+
+
+async def aroute_detailed(
+    text: str,
+    llm: LLM | None = None,
+    *,
+    structured: bool = False,
+    interpreter: OfflineInterpreter | None = None,
+) -> RouteResult:
+    """The ``asyncio`` twin of :func:`route_detailed` (same outcomes)."""
+    start = time.perf_counter()
+    text = _check_text(text)
+    if llm is None:
+        return _offline_route(text, interpreter, start)
+    messages, schema = _route_request(text, structured)
+    try:
+        response = await llm.acomplete(messages, structured=schema)
+    except Exception as error:  # every backend failure has one documented outcome
+        return _route_fallback(text, interpreter, error, None, start)
+    return _route_from_response(text, interpreter, response, structured, start)
+
+
+def route(text: str, llm: LLM | None = None) -> Topic:
+    """Which module an utterance is for: one of Prompt 1's five topics.
+
+    ``str(route(...))`` is ``"safety"``, ``"condition"``, ``"withdraw"``, ``"objective"``
+    or ``"none"``.
+
+    >>> str(route("I am very afraid of robots"))
+    'safety'
+    """
+    return route_detailed(text, llm).topic
