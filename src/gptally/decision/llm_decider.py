@@ -1,0 +1,189 @@
+"""The thesis's own decider: Prompt 3 (Appendix 8.3) at every stop, answer ``[1|2|3]``.
+
+The prompt is taken from :mod:`gptally.prompts` when that module provides Prompt 3;
+otherwise the local rendering :func:`render_prompt3` below (the appendix text, verbatim
+where the appendix gives it) is used, so that this module works on its own. The answer is
+parsed strictly (:func:`parse_decision`): anything but exactly one of ``[1]``, ``[2]``,
+``[3]`` -- prose, two different numbers, ``[4]`` -- is *no answer*, and so is any backend
+failure; the caller then falls back to WAIT (:data:`~gptally.decision.decider.NO_ANSWER_FALLBACK`).
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from collections.abc import Sequence
+
+from gptally.decision.context import DecisionContext
+from gptally.decision.decider import Decider, DecisionOutcome
+from gptally.decision.decision import Decision, TaskAction
+from gptally.errors import ParseError
+from gptally.llm.base import LLM, ChatMessage
+
+__all__ = ["LLMDecider", "PROMPT3_VERSION", "format_point", "parse_decision", "render_prompt3"]
+
+#: Version of the local Prompt 3 rendering (reported by evaluations).
+PROMPT3_VERSION = "gptally-local-prompt3/1"
+
+_CONTEXT = (
+    "You are a collaborative robot that has as objective to pick up and stack all the blocks "
+    "on the table. The robot (you) is working with a human collaborator on the same task and "
+    "in the same workspace. The human collaborator is also stacking blocks with the robot "
+    "(sometimes on the same stack, sometimes not). You are going to get stuck because the "
+    "situation is unsafe for the human or because there is an obstacle in your way. Based on "
+    "three propositions, you need to decide what is the best possible action. When the user "
+    "speaks about blocks, objects, or boxes, they all describe the same object. The end "
+    "effector used to collect the boxes is a gripper."
+)
+_NOTE = (
+    "A situation that prompts safety concerns is usually due to a close distance between the "
+    "human collaborator and the robot end-effector. An increase in the speed of the robot or "
+    "the human can also prompt safety concerns. Waiting is advantageous if the distance with "
+    "the current objective is rather small. Less than 0.2m is considered very small. If you "
+    "have been stuck in a situation for more than 5 seconds, you should not wait anymore! "
+    "Switching the objective is advantageous if the distance with other boxes is smaller than "
+    "the current distance to the objective."
+)
+_DECISIONS = (
+    "When you are placing, you should stick to your objective. You need to choose whether the "
+    "robot should wait [1], go to an intermediate location, and try again to go to the "
+    "objective [2] or try to go for another objective [3]. An intermediate location is "
+    "computed via a withdrawal method which is considered to be a safe point. What is the best "
+    "decision the robot could make? You need to choose one of the three functions. Your "
+    "answer should be only the number of the function formatted as follows (with no other "
+    "text): [x] where x is the number of the function."
+)
+
+
+def _num(value: float) -> str:
+    rounded = round(value, 2)
+    return str(rounded + 0.0)  # + 0.0 turns -0.0 into 0.0
+
+
+def format_point(point: Sequence[float]) -> str:
+    """A position as the thesis writes it: ``[x: 0.3m, y: 0.0m, z: 0.4m]``."""
+    return f"[x: {_num(point[0])}m, y: {_num(point[1])}m, z: {_num(point[2])}m]"
+
+
+def render_prompt3(context: DecisionContext) -> list[ChatMessage]:
+    """Render Prompt 3 (Appendix 8.3) for ``context`` as one user message.
+
+    The appendix shows the picking case; for placing, "trying to pick up a block" becomes
+    "trying to place a block" and "objective block" becomes "objective". With no condition
+    the special request reads "None.".
+    """
+    n = context.blocks_left
+    picking = context.action is TaskAction.PICKING
+    doing = "pick up a block" if picking else "place a block"
+    target = "objective block" if picking else "objective"
+    boxes = " ".join(
+        f"{b.name}: {format_point(b.position)} dist = ({_num(d)}m),"
+        for b, d in zip(context.blocks, context.block_distances_m)
+    )
+    state = (
+        f"The robot (you) is currently trying to {doing}. The position of the current {target} "
+        f"is: {format_point(context.objective)}. The robot has been stuck in this position for: "
+        f"{round(context.time_stopped_s, 1)}s. There is currently {n} block"
+        f"{'' if n == 1 else 's'} left on the table ready to be picked up. The positions of the "
+        f"{n} objects are the following: {boxes} The distance between the end effector of the "
+        f"robot and the current objective is {_num(context.distance_to_objective_m)}m. The robot "
+        "is stuck because it is in a dangerous situation which prevents him from moving closer "
+        f"to the objective. The position of the end-effector is {format_point(context.end_effector)}."
+    )
+    request = context.condition.strip() or "None."
+    text = (
+        f"{_CONTEXT}\n\nThe current state of the robot is:\n\n{state}\n\n"
+        f"Note on the decision-making process:\n\n{_NOTE}\n\n"
+        f"Special request from the user:\n\n{request}\n\n"
+        f"Decisions possible:\n\n{_DECISIONS}"
+    )
+    return [ChatMessage("user", text)]
+
+
+_CHOICE = re.compile(r"\[\s*\$?\s*(?:\*\*)?\s*([0-9]+(?:\.[0-9]+)?)\s*(?:\*\*)?\s*\$?\s*\]")
+
+
+def parse_decision(text: str) -> Decision:
+    """Parse a Prompt 3 answer strictly: exactly one choice among ``[1]``, ``[2]``, ``[3]``.
+
+    Uses :func:`gptally.parsing.parse_choice` when available, else a local parser that
+    accepts the usual decorations (``$[2]$``, ``**[2]**``, ``[ 2 ]``, trailing text).
+
+    Raises:
+        ParseError: no bracketed choice, several different ones, or one outside 1-3.
+    """
+    try:
+        from gptally.parsing import parse_choice  # type: ignore[attr-defined]
+    except ImportError:
+        parse_choice = None
+    if parse_choice is not None:
+        try:
+            value = parse_choice(text, (1, 2, 3))
+        except ParseError:
+            raise
+        except Exception as error:  # a foreign parser failing is still "no answer"
+            raise ParseError(text, f"parser failed: {error}") from error
+        if isinstance(value, bool) or int(value) not in (1, 2, 3) or int(value) != value:
+            raise ParseError(text, f"choice {value!r} outside [1|2|3]")
+        return Decision(int(value))
+    found = {m.group(1) for m in _CHOICE.finditer(text)}
+    if not found:
+        raise ParseError(text, "no [x] choice in the answer")
+    if len(found) > 1:
+        raise ParseError(text, "several different choices")
+    value = found.pop()
+    if value not in ("1", "2", "3"):
+        raise ParseError(text, f"choice {value} outside [1|2|3]")
+    return Decision(int(value))
+
+
+def _messages(context: DecisionContext) -> list[ChatMessage]:
+    try:
+        from gptally import prompts  # type: ignore[attr-defined]
+    except ImportError:
+        return render_prompt3(context)
+    render = getattr(prompts, "render_decision_prompt", None)
+    if render is None:
+        return render_prompt3(context)
+    return list(render(context))
+
+
+class LLMDecider(Decider):
+    """Prompt 3 at every stop, answer parsed as ``[1|2|3]`` (Section 3.5).
+
+    Args:
+        llm: any :class:`gptally.llm.base.LLM` backend.
+    """
+
+    kind = "llm"
+
+    def __init__(self, llm: LLM) -> None:
+        self.llm = llm
+
+    def decide(self, context: DecisionContext) -> DecisionOutcome:
+        """Ask the model; any failure is *no answer* (never raises)."""
+        start = time.perf_counter()
+        try:
+            messages = _messages(context)
+            response = self.llm.complete(messages)
+        except Exception as error:  # backend down, timeout, bug: no answer
+            return DecisionOutcome(
+                None,
+                self.kind,
+                "no-answer",
+                latency_s=time.perf_counter() - start,
+                reason=f"model request failed: {type(error).__name__}: {error}"[:300],
+            )
+        latency = time.perf_counter() - start
+        text = response.text if isinstance(response.text, str) else str(response.text)
+        tokens = {
+            "prompt_tokens": response.prompt_tokens,
+            "completion_tokens": response.completion_tokens,
+        }
+        try:
+            decision = parse_decision(text)
+        except ParseError as error:
+            return DecisionOutcome(
+                None, self.kind, "no-answer", text, latency, reason=error.reason, **tokens
+            )
+        return DecisionOutcome(decision, self.kind, "answer", text, latency, **tokens)
