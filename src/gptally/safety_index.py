@@ -134,6 +134,16 @@ class SafetyIndexParams:
             )
 
     @property
+    def gaussian_exponent(self) -> float:
+        """``-1 / (2 sigma^2)``: f_G(d) = exp(d^2 * gaussian_exponent) [1/m^2]."""
+        return -1.0 / (2.0 * self.gaussian_sigma * self.gaussian_sigma)
+
+    @property
+    def human_reach(self) -> float:
+        """Distance the human covers from rest at A_h within dt: ``A_h dt^2 / 2`` [m]."""
+        return 0.5 * self.max_human_accel * self.dt * self.dt
+
+    @property
     def stop_si(self) -> float:
         """SI below which the arm stops: ``1 - stop_ds`` [-]."""
         return 1.0 - self.stop_ds
@@ -209,25 +219,35 @@ def _is_zero(value: object) -> bool:
 
 def _vector3(name: str, value: ArrayLike) -> tuple[float, float, float] | None:
     """A single finite 3-vector as floats, or None when ``value`` is a batch."""
-    if name.endswith("_vel") and _is_zero(value):
+    kind: Any = type(value)
+    if kind is np.ndarray:
+        array: Any = value
+        if array.shape != (3,):
+            return None
+        items = array.tolist()
+    elif kind is list or kind is tuple:
+        items = value
+        if len(items) != 3:  # type: ignore[arg-type]
+            return None
+    elif name.endswith("_vel") and _is_zero(value):
         return (0.0, 0.0, 0.0)
-    if isinstance(value, np.ndarray):
-        if value.shape != (3,):
-            return None
-        x, y, z = float(value[0]), float(value[1]), float(value[2])
-    elif isinstance(value, (list, tuple)) and len(value) == 3:
-        try:
-            x, y, z = float(value[0]), float(value[1]), float(value[2])
-        except (TypeError, ValueError):
-            return None
     else:
         return None
+    try:
+        x, y, z = float(items[0]), float(items[1]), float(items[2])
+    except (TypeError, ValueError):
+        return None  # nested sequences: a batch (or garbage, which the batch path names)
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise InvalidInputError(name, value, "contains NaN or infinite values")
     return (x, y, z)
 
 
-def _batch(name: str, value: ArrayLike) -> Floats:
+_CHUNK = 16384
+"""States per chunk of the batched kernel (a few hundred kB per temporary: stays in L2)."""
+
+
+def _batch_shape(name: str, value: ArrayLike) -> Floats:
+    """``value`` as a float array of shape ``(..., 3)`` (finiteness is checked per chunk)."""
     if name.endswith("_vel") and _is_zero(value):
         return np.zeros(3)
     try:
@@ -238,6 +258,25 @@ def _batch(name: str, value: ArrayLike) -> Floats:
         raise InvalidInputError(name, value, "expected shape (..., 3)")
     if array.shape[-1] != 3:
         raise InvalidInputError(name, value, f"expected shape (..., 3), got {array.shape}")
+    return array
+
+
+_NAMES = ("human_pos", "robot_pos", "human_vel", "robot_vel")
+
+
+def _check_finite(arrays: list[Floats]) -> None:
+    for name, array in zip(_NAMES, arrays, strict=True):
+        if not np.isfinite(array).all():
+            raise InvalidInputError(name, _summary(array), "contains NaN or infinite values")
+
+
+def _summary(array: Floats) -> str:
+    bad = np.argwhere(~np.isfinite(array))[0]
+    return f"array of shape {array.shape} with {array[tuple(bad)]} at index {tuple(bad)}"
+
+
+def _batch(name: str, value: ArrayLike) -> Floats:
+    array = _batch_shape(name, value)
     if not np.isfinite(array).all():
         raise InvalidInputError(name, value, "contains NaN or infinite values")
     return array
@@ -253,42 +292,41 @@ def _scalar_ds(
     p: SafetyIndexParams,
     original: bool,
 ) -> tuple[float, float, bool]:
-    """(DS, predicted distance, closing) of one state; mirrors :func:`_batch_ds` exactly."""
+    """(DS, predicted distance, closing) of one state; mirrors :func:`_batch_ds` exactly.
+
+    Everything follows from three dot products: ``dd = d.d``, ``c = d.w``, ``ww = w.w``.
+    """
     dx, dy, dz = d0
     wx, wy, wz = w
     dd = dx * dx + dy * dy + dz * dz
     contact_ds = 2.0 if original else p.k0
     if dd == 0.0:
         return contact_ds, 0.0, True
-    # Closest approach of the unaccelerated relative motion within [0, dt].
     c = dx * wx + dy * wy + dz * wz
+    ww = wx * wx + wy * wy + wz * wz
+    # Closest approach of the unaccelerated relative motion within [0, dt].
     t = 0.0
     if c < 0.0:
-        ww = wx * wx + wy * wy + wz * wz
         t = p.dt if ww == 0.0 else -c / ww  # ww can underflow to 0 while c < 0
         if t > p.dt:
             t = p.dt
-    ex = dx + wx * t
-    ey = dy + wy * t
-    ez = dz + wz * t
-    e = math.sqrt(ex * ex + ey * ey + ez * ez)
-    reach = 0.5 * p.max_human_accel * p.dt * p.dt
+    e2 = dd + t * (2.0 * c + t * ww)  # ||d + w t||^2
+    e = math.sqrt(e2) if e2 > 0.0 else 0.0
+    reach = p.human_reach
     if not e > reach:
         return contact_ds, 0.0, True
     dist = e - reach
-    # Worst-case relative velocity: the human accelerates at A_h toward the robot for dt.
+    # Worst-case relative velocity v = w - k d: the human accelerates at A_h toward the robot.
     k = p.max_human_accel * p.dt / math.sqrt(dd)
-    vx = wx - k * dx
-    vy = wy - k * dy
-    vz = wz - k * dz
-    closing = dx * vx + dy * vy + dz * vz < 0.0
-    impact = p.mass * math.sqrt(vx * vx + vy * vy + vz * vz)
-    f_g = float(np.exp(-(dist * dist) / (2.0 * p.gaussian_sigma * p.gaussian_sigma)))
+    closing = c - k * dd < 0.0  # d.v < 0: phi > pi/2
+    v2 = ww - k * (2.0 * c - k * dd)  # ||v||^2
+    impact = p.mass * (math.sqrt(v2) if v2 > 0.0 else 0.0)
+    f_g = float(np.exp(dist * dist * p.gaussian_exponent))
     arg = impact * f_g if original else (impact * p.k1 + f_g * p.k2) * g
     if not closing:
         arg = (1.0 - p.rho) * arg
     ds = 1.0 / (1.0 + float(np.exp(-p.sigmoid_gain * (arg - p.sigmoid_offset))))
-    if not 0.0 <= ds <= 1.0:  # numerical breakdown (overflow) counts as the worst case
+    if ds != ds:  # NaN from an overflow: the worst case
         return contact_ds, dist, True
     return ds, dist, closing
 
@@ -330,51 +368,47 @@ def _batch_ds_unguarded(
     t = np.where(approaching, p.dt, 0.0)
     np.divide(-c, ww, out=t, where=approaching & (ww != 0.0))
     np.minimum(t, p.dt, out=t)
-    ex = dx + wx * t
-    ey = dy + wy * t
-    ez = dz + wz * t
-    e = ex * ex
-    e += ey * ey
-    e += ez * ez
+    e = t * ww
+    e += 2.0 * c
+    e *= t
+    e += dd
+    np.maximum(e, 0.0, out=e)
     np.sqrt(e, out=e)
-    reach = 0.5 * p.max_human_accel * p.dt * p.dt
-    dist = e - reach
+    reach = p.human_reach
+    contact = ~(e > reach)
+    contact |= dd == 0.0
+    dist = np.subtract(e, reach, out=e)
     k = np.sqrt(dd)
     np.divide(p.max_human_accel * p.dt, k, out=k)
-    vx = wx - k * dx
-    vy = wy - k * dy
-    vz = wz - k * dz
-    closing = dx * vx
-    closing += dy * vy
-    closing += dz * vz
-    closing_mask = closing < 0.0
-    impact = vx * vx
-    impact += vy * vy
-    impact += vz * vz
-    np.sqrt(impact, out=impact)
-    impact *= p.mass
-    f_g = -(dist * dist) / (2.0 * p.gaussian_sigma * p.gaussian_sigma)
+    kdd = k * dd
+    closing = c - kdd < 0.0
+    np.subtract(2.0 * c, kdd, out=kdd)
+    kdd *= k
+    v = np.subtract(ww, kdd, out=ww)
+    np.maximum(v, 0.0, out=v)
+    np.sqrt(v, out=v)
+    v *= p.mass
+    f_g = dist * dist
+    f_g *= p.gaussian_exponent
     np.exp(f_g, out=f_g)
     if original:
-        arg = impact * f_g
+        arg = np.multiply(v, f_g, out=v)
     else:
-        impact *= p.k1
+        v *= p.k1
         f_g *= p.k2
-        arg = impact + f_g
+        arg = np.add(v, f_g, out=v)
         arg *= g
-    arg = np.where(closing_mask, arg, (1.0 - p.rho) * arg)
+    arg *= np.where(closing, 1.0, 1.0 - p.rho)
     arg -= p.sigmoid_offset
     arg *= -p.sigmoid_gain
     np.exp(arg, out=arg)
     arg += 1.0
     ds = np.divide(1.0, arg, out=arg)
-    contact_ds = 2.0 if original else p.k0
-    contact = (dd == 0.0) | ~(e > reach)
-    dist[contact] = 0.0
-    contact |= ~((ds >= 0.0) & (ds <= 1.0))  # numerical breakdown counts as the worst case
-    ds[contact] = contact_ds
-    closing_mask |= contact
-    return ds, dist, closing_mask
+    np.copyto(dist, 0.0, where=contact)
+    contact |= np.isnan(ds)  # NaN from an overflow: the worst case
+    np.copyto(ds, 2.0 if original else p.k0, where=contact)
+    closing |= contact
+    return ds, dist, closing
 
 
 # --------------------------------------------------------------------------- dispatch
@@ -404,8 +438,20 @@ def _evaluate(
         ds, dist, closing = _scalar_ds(d0, w, g, p, original)
         current = math.sqrt(d0[0] * d0[0] + d0[1] * d0[1] + d0[2] * d0[2])
         return ds, dist, closing, current
+    return _evaluate_batch(human_pos, robot_pos, human_vel, robot_vel, g, p, original)
+
+
+def _evaluate_batch(
+    human_pos: ArrayLike,
+    robot_pos: ArrayLike,
+    human_vel: ArrayLike,
+    robot_vel: ArrayLike,
+    g: float,
+    p: SafetyIndexParams,
+    original: bool,
+) -> tuple[Floats, Floats, NDArray[np.bool_], None]:
     arrays = [
-        _batch(name, value)
+        _batch_shape(name, value)
         for name, value in (
             ("human_pos", human_pos),
             ("robot_pos", robot_pos),
@@ -420,27 +466,25 @@ def _evaluate(
         raise InvalidInputError("human_pos", shapes, "shapes do not broadcast") from error
     lead = shape[:-1]
     n = math.prod(lead)
-    # One conversion to the streaming (3, N) layout: d0 and w are the only buffers of input size.
-    d0_t = np.empty((3, n))
-    w_t = np.empty((3, n))
-    np.subtract(
-        np.broadcast_to(arrays[0], shape).reshape(n, 3).T,
-        np.broadcast_to(arrays[1], shape).reshape(n, 3).T,
-        out=d0_t,
-    )
-    np.subtract(
-        np.broadcast_to(arrays[2], shape).reshape(n, 3).T,
-        np.broadcast_to(arrays[3], shape).reshape(n, 3).T,
-        out=w_t,
-    )
-    current = np.sqrt(d0_t[0] * d0_t[0] + d0_t[1] * d0_t[1] + d0_t[2] * d0_t[2])
-    ds_b, dist_b, closing_b = _batch_ds(d0_t, w_t, g, p, original)
-    return (
-        ds_b.reshape(lead),
-        dist_b.reshape(lead),
-        closing_b.reshape(lead),
-        current.reshape(lead),
-    )
+    xh, xr, vh, vr = (np.broadcast_to(a, shape).reshape(n, 3) for a in arrays)
+    ds = np.empty(n)
+    dist = np.empty(n)
+    closing = np.empty(n, dtype=bool)
+    # Cache-sized chunks in the streaming (3, m) layout: the temporaries stay in L2 and the
+    # memory used beyond the outputs is a few chunks, whatever n is.
+    chunk = min(n, _CHUNK)
+    d0 = np.empty((3, chunk))
+    w = np.empty((3, chunk))
+    for start in range(0, n, chunk):
+        stop = min(n, start + chunk)
+        m = stop - start
+        d0_m, w_m = d0[:, :m], w[:, :m]
+        np.subtract(xh[start:stop].T, xr[start:stop].T, out=d0_m)
+        np.subtract(vh[start:stop].T, vr[start:stop].T, out=w_m)
+        if not (np.isfinite(d0_m).all() and np.isfinite(w_m).all()):
+            _check_finite(arrays)  # names the offending argument; overflow alone goes on
+        ds[start:stop], dist[start:stop], closing[start:stop] = _batch_ds(d0_m, w_m, g, p, original)
+    return ds.reshape(lead), dist.reshape(lead), closing.reshape(lead), None
 
 
 def danger_score(
