@@ -7,11 +7,11 @@ or with what a callable returns for the recorded request. Every request is recor
 
 from __future__ import annotations
 
+import email
+import email.policy
 import io
 import json
-import math
 import socket
-import struct
 import threading
 import time
 import wave
@@ -19,6 +19,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any, NamedTuple
+
+import numpy as np
 
 __all__ = [
     "LoopbackServer",
@@ -69,6 +71,17 @@ class Recorded(NamedTuple):
 
     def json(self) -> Any:
         return json.loads(self.body)
+
+    def form(self) -> dict[str, tuple[str | None, str, bytes]]:
+        """Parse a multipart/form-data body: name -> (filename, content type, bytes)."""
+        head = f"Content-Type: {self.headers['content-type']}\r\n\r\n".encode()
+        message = email.message_from_bytes(head + self.body, policy=email.policy.HTTP)
+        fields: dict[str, tuple[str | None, str, bytes]] = {}
+        for part in message.iter_parts():
+            name = part.get_param("name", header="content-disposition")
+            payload = part.get_payload(decode=True)
+            fields[str(name)] = (part.get_filename(), part.get_content_type(), payload)
+        return fields
 
 
 Script = Reply | Callable[[Recorded], Reply]
@@ -197,15 +210,15 @@ def closed_port_url() -> str:
 def wav_bytes(duration_s: float, *, rate: int = 16000, channels: int = 1, width: int = 2) -> bytes:
     """A PCM WAV file of a 440 Hz tone (8- or 16-bit samples)."""
     frames = round(duration_s * rate)
+    tone = np.sin(2 * np.pi * 440 * np.arange(frames) / rate)
+    if width == 2:
+        samples = np.round(8000 * tone).astype("<i2")
+    else:
+        samples = np.round(128 + 100 * tone).astype(np.uint8)
     out = io.BytesIO()
     with wave.open(out, "wb") as writer:
         writer.setnchannels(channels)
         writer.setsampwidth(width)
         writer.setframerate(rate)
-        if width == 2:
-            samples = [int(8000 * math.sin(2 * math.pi * 440 * i / rate)) for i in range(frames)]
-            frame_data = b"".join(struct.pack("<h", s) * channels for s in samples)
-        else:
-            frame_data = bytes(i % 256 for i in range(frames) for _ in range(channels))
-        writer.writeframes(frame_data)
+        writer.writeframes(np.repeat(samples, channels).tobytes())
     return out.getvalue()

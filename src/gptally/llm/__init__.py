@@ -43,6 +43,11 @@ from gptally.llm.transcriber import (
     MAX_RECORDING_S,
     OpenAICompatibleTranscriber,
     PreparedAudio,
+    SpeechConnectionError,
+    SpeechError,
+    SpeechResponseError,
+    SpeechStatusError,
+    SpeechTimeoutError,
     prepare_audio,
 )
 
@@ -67,6 +72,11 @@ __all__ = [
     "ScriptExhaustedError",
     "ScriptedCall",
     "ScriptedLLM",
+    "SpeechConnectionError",
+    "SpeechError",
+    "SpeechResponseError",
+    "SpeechStatusError",
+    "SpeechTimeoutError",
     "StructuredOutput",
     "add_llm_arguments",
     "bundled_transcripts",

@@ -31,6 +31,7 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import math
 import os
 import threading
 import time
@@ -250,8 +251,13 @@ def _parse_line(line: str, source: str, number: int) -> tuple[str, LLMResponse]:
         return value
 
     latency = response.get("latency_s", 0.0)
-    if isinstance(latency, bool) or not isinstance(latency, (int, float)) or not latency >= 0:
-        raise fail(f'"response.latency_s" must be a number >= 0, got {latency!r}')
+    if (
+        isinstance(latency, bool)
+        or not isinstance(latency, (int, float))
+        or not math.isfinite(latency)
+        or latency < 0
+    ):
+        raise fail(f'"response.latency_s" must be a finite number >= 0, got {latency!r}')
     model = response.get("model", "replay")
     if not isinstance(model, str):
         raise fail(f'"response.model" must be a string, got {model!r}')

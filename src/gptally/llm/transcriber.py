@@ -13,7 +13,15 @@ its first ``max_duration_s`` seconds before it is sent, with the stdlib :mod:`wa
 containers (FLAC, MP3, OGG, ...) cannot be cut without a decoder: they are sent as they
 are, with a logged warning, and the caller is responsible for their length.
 
-Errors and retries are those of :class:`~gptally.llm.provider.OpenAICompatibleProvider`.
+Input: encoded audio bytes, a path, or — the perception module's ``SpeechRecognizer``
+protocol, ``transcribe(samples, sample_rate)`` — an array of mono samples in [-1, 1] (shape
+``(n,)``, or ``(n, channels)``), which is capped and encoded as 16-bit PCM WAV (values
+outside [-1, 1] are clipped, as any audio encoder does).
+
+Errors and retries are those of :class:`~gptally.llm.provider.OpenAICompatibleProvider`;
+each error raised here is at the same time an :class:`~gptally.errors.LLMError` subclass
+(timeout, connection, status, response) and a :class:`~gptally.errors.PerceptionError`, so
+callers of either protocol can catch it.
 """
 
 from __future__ import annotations
@@ -27,14 +35,29 @@ import wave
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
-from gptally.errors import InvalidInputError, LLMResponseError, ParameterError
+from gptally.errors import (
+    InvalidInputError,
+    LLMConnectionError,
+    LLMError,
+    LLMResponseError,
+    LLMStatusError,
+    LLMTimeoutError,
+    ParameterError,
+    PerceptionError,
+)
 from gptally.llm.provider import HTTPResult, OpenAICompatibleProvider
 
 __all__ = [
     "MAX_RECORDING_S",
     "OpenAICompatibleTranscriber",
     "PreparedAudio",
+    "SpeechConnectionError",
+    "SpeechError",
+    "SpeechResponseError",
+    "SpeechStatusError",
+    "SpeechTimeoutError",
     "prepare_audio",
 ]
 
@@ -44,6 +67,43 @@ MAX_RECORDING_S = 5.0
 """Longest recording sent to the recogniser [s] (Section 3.3.1)."""
 
 AudioInput = bytes | bytearray | memoryview | str | os.PathLike[str]
+"""Encoded audio, or the path of an audio file (sample arrays are accepted too)."""
+
+
+class SpeechError(LLMError, PerceptionError):
+    """The speech recogniser failed (other than the cases below)."""
+
+
+class SpeechConnectionError(LLMConnectionError, PerceptionError):
+    """The speech server could not be reached."""
+
+
+class SpeechTimeoutError(LLMTimeoutError, PerceptionError):
+    """The speech server did not answer in time."""
+
+
+class SpeechStatusError(LLMStatusError, PerceptionError):
+    """The speech server answered with an error status."""
+
+
+class SpeechResponseError(LLMResponseError, PerceptionError):
+    """The speech server's answer carries no transcript."""
+
+
+def _as_speech_error(error: LLMError) -> LLMError:
+    if isinstance(error, PerceptionError):
+        return error
+    if isinstance(error, LLMStatusError):
+        return SpeechStatusError(error.status_code, error.body, str(error))
+    for base, speech in (
+        (LLMTimeoutError, SpeechTimeoutError),
+        (LLMConnectionError, SpeechConnectionError),
+        (LLMResponseError, SpeechResponseError),
+    ):
+        if isinstance(error, base):
+            return speech(str(error))
+    return SpeechError(str(error))
+
 
 _CONTENT_TYPES = {
     ".wav": "audio/wav",
@@ -79,17 +139,24 @@ class PreparedAudio:
 
 
 def prepare_audio(
-    audio: AudioInput, max_duration_s: float | None = MAX_RECORDING_S
+    audio: AudioInput | Any,
+    max_duration_s: float | None = MAX_RECORDING_S,
+    sample_rate: int | None = None,
 ) -> PreparedAudio:
-    """Read ``audio`` (bytes or a path) and cap WAV recordings at ``max_duration_s``.
+    """Read ``audio`` and cap it at ``max_duration_s``.
 
     Args:
-        audio: the encoded audio, or the path of an audio file.
+        audio: encoded audio bytes, the path of an audio file, or an array of samples in
+            [-1, 1] of shape ``(n,)`` or ``(n, channels)``.
         max_duration_s: cap [s]; None = no cap.
+        sample_rate: sampling rate of a sample array [Hz] (required for arrays only).
 
     Raises:
-        InvalidInputError: empty audio, an unreadable file, or a corrupt WAV file.
+        InvalidInputError: empty audio, an unreadable file, a corrupt WAV file, or a sample
+            array that is not finite, has a bad shape or comes without a sample rate.
     """
+    if hasattr(audio, "__array__") and not isinstance(audio, (bytes, bytearray, memoryview)):
+        return _encode_samples(audio, sample_rate, max_duration_s)
     if isinstance(audio, (bytes, bytearray, memoryview)):
         data, filename = bytes(audio), "audio.wav"
     elif isinstance(audio, (str, os.PathLike)):
@@ -135,6 +202,47 @@ def prepare_audio(
         writer.setframerate(rate)
         writer.writeframes(kept)
     return PreparedAudio(out.getvalue(), filename, "audio/wav", keep / rate, original, True)
+
+
+def _encode_samples(
+    samples: Any, sample_rate: int | None, max_duration_s: float | None
+) -> PreparedAudio:
+    import numpy as np
+
+    if (
+        sample_rate is None
+        or isinstance(sample_rate, bool)
+        or not isinstance(sample_rate, (int, np.integer))
+        or not 0 < sample_rate <= 384_000
+    ):
+        raise InvalidInputError(
+            "sample_rate", sample_rate, "expected an integer in (0, 384000] [Hz]"
+        )
+    array = np.asarray(samples, dtype=np.float64)
+    if array.ndim == 1:
+        array = array[:, None]
+    if array.ndim != 2 or array.shape[0] == 0 or not 0 < array.shape[1] <= 8:
+        raise InvalidInputError(
+            "audio", array.shape, "expected samples of shape (n,) or (n, channels)"
+        )
+    if not np.isfinite(array).all():
+        raise InvalidInputError("audio", "samples", "contains NaN or infinite values")
+    rate = int(sample_rate)
+    original = array.shape[0] / rate
+    truncated = max_duration_s is not None and array.shape[0] > max_duration_s * rate
+    if truncated:
+        assert max_duration_s is not None
+        array = array[: math.floor(max_duration_s * rate)]
+    pcm = np.round(np.clip(array, -1.0, 1.0) * 32767.0).astype("<i2")
+    out = io.BytesIO()
+    with wave.open(out, "wb") as writer:
+        writer.setnchannels(array.shape[1])
+        writer.setsampwidth(2)
+        writer.setframerate(rate)
+        writer.writeframes(pcm.tobytes())
+    return PreparedAudio(
+        out.getvalue(), "audio.wav", "audio/wav", array.shape[0] / rate, original, truncated
+    )
 
 
 class OpenAICompatibleTranscriber:
@@ -209,31 +317,39 @@ class OpenAICompatibleTranscriber:
             data["prompt"] = self.prompt
         return data, {"file": (audio.filename, audio.data, audio.content_type)}
 
-    def transcribe(self, audio: AudioInput) -> str:
-        """The text spoken in ``audio`` (at most the first ``max_duration_s`` of a WAV).
+    def transcribe(self, audio: AudioInput | Any, sample_rate: int | None = None) -> str:
+        """The text spoken in ``audio`` (at most its first ``max_duration_s``).
 
         Args:
-            audio: encoded audio bytes (WAV, or another container the server decodes) or
-                the path of an audio file.
+            audio: encoded audio bytes (WAV, or another container the server decodes), the
+                path of an audio file, or mono samples in [-1, 1] (``SpeechRecognizer``).
+            sample_rate: sampling rate of a sample array [Hz]; unused for encoded audio.
 
         Returns:
             the transcript, stripped ("" when nothing was said).
 
         Raises:
             InvalidInputError: empty or unreadable audio.
-            LLMTimeoutError, LLMConnectionError, LLMStatusError: after the retries.
-            LLMResponseError: the answer carries no transcript.
+            SpeechTimeoutError, SpeechConnectionError, SpeechStatusError: after the retries.
+            SpeechResponseError: the answer carries no transcript.
         """
-        prepared = prepare_audio(audio, self.max_duration_s)
+        prepared = prepare_audio(audio, self.max_duration_s, sample_rate)
         data, files = self.form(prepared)
-        return self._text(self.provider.post("/audio/transcriptions", data=data, files=files))
+        try:
+            result = self.provider.post("/audio/transcriptions", data=data, files=files)
+            return self._text(result)
+        except LLMError as e:
+            raise _as_speech_error(e) from e
 
-    async def atranscribe(self, audio: AudioInput) -> str:
+    async def atranscribe(self, audio: AudioInput | Any, sample_rate: int | None = None) -> str:
         """The text spoken in ``audio`` (``asyncio``); see :meth:`transcribe`."""
-        prepared = prepare_audio(audio, self.max_duration_s)
+        prepared = prepare_audio(audio, self.max_duration_s, sample_rate)
         data, files = self.form(prepared)
-        result = await self.provider.apost("/audio/transcriptions", data=data, files=files)
-        return self._text(result)
+        try:
+            result = await self.provider.apost("/audio/transcriptions", data=data, files=files)
+            return self._text(result)
+        except LLMError as e:
+            raise _as_speech_error(e) from e
 
     def _text(self, result: HTTPResult) -> str:
         content_type = result.headers.get("content-type", "")
