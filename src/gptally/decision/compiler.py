@@ -84,7 +84,7 @@ _DECISION_PATTERNS: tuple[tuple[str, str], ...] = (
         "w",
         r"wait(?:s|ing|ed)?|stay(?:s|ing)? (?:still|put|where (?:you are|it is))|remain(?:s|ing)? (?:still|in place|where (?:you are|it is))"
         r"|hold(?:s|ing)? (?:still|on|(?:your |its )?position)|paus(?:e|es|ing)|stand(?:ing)? still"
-        r"|keep(?:ing)? still|be patient|do nothing|stay(?:s|ing)?|remain(?:s|ing)?",
+        r"|keep(?:ing)? still|be patient|do nothing|stay(?:s|ing)?",
     ),
 )
 
@@ -130,7 +130,8 @@ _FILLER = set(
     situations situation state states by all x d dist distance any kind sort moment
     ready table objective goal target destination blocks block cubes cube boxes box objects object
     up still remaining left remain remains available stuck stopped immobilized been being
-    for so now ok okay go going means mean i.e e.g to the yourself same under
+    for so now ok okay go going means mean i.e e.g to the yourself same under one it them keep
+    instead rather
     """.split()
 )
 
@@ -161,6 +162,20 @@ def _normalise(text: str) -> str:
     t = re.sub(r"\\ge(?:q)?\b", ">=", t)
     t = t.replace("$", " ").replace("\\,", " ").replace("\\", " ").replace("*", " ")
     t = t.replace("end-effector", "end effector").replace("pick-up", "pick up")
+    t = re.sub(r"\b(you|we|they)'re\b", r"\1 are", t)
+    t = re.sub(r"\b(it|that|there|what)'s\b", r"\1 is", t)
+    t = re.sub(r"\b(you|we|they|i)'ll\b", r"\1 will", t)
+    # "be patient and wait" is one decision, not two
+    t = re.sub(r"\b(?:be patient|stay still|stand still|hold still|keep still|stop) and wait\b", "wait", t)
+    t = re.sub(r"\bwait (?:and|to) (?:be patient|stay still|hold still)\b", "wait", t)
+    # "under no circumstances (should you) X" -> "never X"; "under any circumstances" is filler
+    t = re.sub(
+        r"\b(?:under no circumstances?|in no case|at no time|by no means)\b"
+        r"(?:\s*,)?(?:\s+(?:should|must|shall|will|may|can|do)(?: you| it| the robot)?)?",
+        " never ",
+        t,
+    )
+    t = re.sub(r"\b(?:under any circumstances?|in any case|at any time|whatsoever|ever)\b", " ", t)
     # numbers glued to units: "0.2m" -> "0.2 m"; "20cm" -> "20 cm"
     t = re.sub(r"(\d)(m|cm|mm|s|sec|secs|seconds?|meters?|metres?)\b", r"\1 \2", t)
     # negations of a decision -> the single marker "never"
@@ -173,6 +188,16 @@ def _normalise(text: str) -> str:
         t,
     )
     t = re.sub(r"\bnever\s+(?:ever|at all)\b", "never", t)
+    t = re.sub(
+        r"\bwithout\s+(?=(?:" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b)", " and never ", t
+    )
+    t = re.sub(
+        r"^\s*(?:i want you to|i would like you to|i'd like you to|i need you to|i ask you to"
+        r"|please make sure to|make sure to|remember to|you should|you must|please)\s+",
+        "",
+        t,
+    )
+    t = re.sub(r"\b(?:and|,) to (?=(?:" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b)", " and ", t)
     # "X is forbidden / not allowed / prohibited" -> "never X"
     t = re.sub(
         r"\b(" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b\s+(?:is|are)\s+"
@@ -397,24 +422,28 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
             raise _NotUnderstood(clause, "a distance without saying to what")
 
     # ---- action flag
-    def act_repl(m: re.Match[str]) -> str:
-        word = m.group(0)
-        put("action", "picking" if re.match(r"(?:pick|grasp|grab|collect|fetch|tak)", word.split()[-1]) or "pick" in word else "placing")
+    def picking_repl(m: re.Match[str]) -> str:
+        put("action", "picking")
         return " \u27e8a\u27e9 "
 
+    def placing_repl(m: re.Match[str]) -> str:
+        put("action", "placing")
+        return " \u27e8a\u27e9 "
+
+    tail = r"(?: (?:up )?(?:an? |the |one |some )?(?:block|cube|box|object|objective)s?)?(?: them| it| one)?(?: phase| stage| motion)?"
     t = re.sub(
-        r"\b(?:(?:are|is|am) )?(?:going to |about to |trying to )?"
-        r"(?:picking|pick(?:s|ed)? up|pick|grasping|grasp|grabbing|collecting|fetching|taking)"
-        r"(?: up)?(?: (?:up )?(?:an? |the )?(?:block|cube|box|object|objective)s?)?\b",
-        act_repl,
+        r"\b(?:(?:are|is|am) )?(?:going to |about to |trying to )?(?:the )?"
+        r"(?:picking|pick(?:s|ed)? up|pick|grasping|grasp|grabbing|grab|collecting|fetching|taking)"
+        r"(?: up)?" + tail + r"\b",
+        picking_repl,
         t,
     )
     t = re.sub(
-        r"\b(?:(?:are|is|am) )?(?:going to |about to |trying to )?"
+        r"\b(?:(?:are|is|am) )?(?:going to |about to |trying to )?(?:the )?"
         r"(?:placing|place|putting (?:it |the block |a block )?down|put (?:it |the block )?down"
         r"|depositing|deposit|stacking|stack|dropping (?:it )?off|releasing|carrying|delivering)"
-        r"(?: (?:an? |the )?(?:block|cube|box|object)s?)?(?: (?:on|onto) the stack)?\b",
-        act_repl,
+        + tail + r"(?: (?:on|onto) the stack)?\b",
+        placing_repl,
         t,
     )
     try:
@@ -468,6 +497,16 @@ def _token_decisions(masked: str) -> list[Decision]:
 def _parse_segment(segment: str, out: _Assembly) -> None:
     clause = segment.strip()
     masked, decisions = _mask_decisions(clause)
+    back = re.match(r"^\s*(?:in which case|in that case|then)\s*(\u27e8[wdc]\u27e9)\s*$", masked)
+    if back:
+        previous = out.rules[-1] if out.rules else None
+        if previous is None or previous.unless is None:
+            raise _NotUnderstood(clause, "'in which case' without an 'unless' before it")
+        decision = _DECISION_OF[back.group(1)[1]]
+        out.rules.append(
+            Rule(decision=decision.label, when=previous.unless, clause=clause)  # type: ignore[arg-type]
+        )
+        return
     compact = re.sub(r"\s+", " ", masked).strip(" ,:")
     priority = _PRIORITY_RE.match(compact)
     if priority:

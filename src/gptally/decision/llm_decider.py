@@ -1,8 +1,8 @@
 """The thesis's own decider: Prompt 3 (Appendix 8.3) at every stop, answer ``[1|2|3]``.
 
-The prompt is taken from :mod:`gptally.prompts` when that module provides Prompt 3;
-otherwise the local rendering :func:`render_prompt3` below (the appendix text, verbatim
-where the appendix gives it) is used, so that this module works on its own. The answer is
+The prompt is :func:`gptally.prompts.render_decision` (Prompt 3, versioned); the local
+rendering :func:`render_prompt3` below (the appendix text, verbatim where the appendix gives
+it) is kept as a fallback and for comparison. The answer is
 parsed strictly (:func:`parse_decision`): anything but exactly one of ``[1]``, ``[2]``,
 ``[3]`` -- prose, two different numbers, ``[4]`` -- is *no answer*, and so is any backend
 failure; the caller then falls back to WAIT (:data:`~gptally.decision.decider.NO_ANSWER_FALLBACK`).
@@ -20,7 +20,14 @@ from gptally.decision.decision import Decision, TaskAction
 from gptally.errors import ParseError
 from gptally.llm.base import LLM, ChatMessage
 
-__all__ = ["LLMDecider", "PROMPT3_VERSION", "format_point", "parse_decision", "render_prompt3"]
+__all__ = [
+    "PROMPT3_VERSION",
+    "LLMDecider",
+    "format_point",
+    "parse_decision",
+    "prompt_version",
+    "render_prompt3",
+]
 
 #: Version of the local Prompt 3 rendering (reported by evaluations).
 PROMPT3_VERSION = "gptally-local-prompt3/1"
@@ -112,20 +119,24 @@ def parse_decision(text: str) -> Decision:
     Raises:
         ParseError: no bracketed choice, several different ones, or one outside 1-3.
     """
+    if not isinstance(text, str):
+        raise ParseError(repr(text), "the answer is not text")
     try:
-        from gptally.parsing import parse_choice  # type: ignore[attr-defined]
-    except ImportError:
-        parse_choice = None
-    if parse_choice is not None:
-        try:
-            value = parse_choice(text, (1, 2, 3))
-        except ParseError:
-            raise
-        except Exception as error:  # a foreign parser failing is still "no answer"
-            raise ParseError(text, f"parser failed: {error}") from error
-        if isinstance(value, bool) or int(value) not in (1, 2, 3) or int(value) != value:
-            raise ParseError(text, f"choice {value!r} outside [1|2|3]")
-        return Decision(int(value))
+        from gptally.parsing import parse_choice
+    except ImportError:  # pragma: no cover - the parsing module ships with gptally
+        return _parse_local(text)
+    try:
+        value = parse_choice(text, (1, 2, 3))
+    except ParseError:
+        raise
+    except Exception as error:  # any other failure of the parser is still "no answer"
+        raise ParseError(text, f"parser failed: {error}") from error
+    if isinstance(value, bool) or value not in (1, 2, 3):
+        raise ParseError(text, f"choice {value!r} outside [1|2|3]")
+    return Decision(int(value))
+
+
+def _parse_local(text: str) -> Decision:
     found = {m.group(1) for m in _CHOICE.finditer(text)}
     if not found:
         raise ParseError(text, "no [x] choice in the answer")
@@ -138,14 +149,30 @@ def parse_decision(text: str) -> Decision:
 
 
 def _messages(context: DecisionContext) -> list[ChatMessage]:
+    """Prompt 3 from :mod:`gptally.prompts` when present, else the local rendering."""
     try:
-        from gptally import prompts  # type: ignore[attr-defined]
-    except ImportError:
+        from gptally.prompts import render_decision
+    except ImportError:  # pragma: no cover - the prompts module ships with gptally
         return render_prompt3(context)
-    render = getattr(prompts, "render_decision_prompt", None)
-    if render is None:
-        return render_prompt3(context)
-    return list(render(context))
+    return list(
+        render_decision(
+            picking=context.picking,
+            objective=context.objective,
+            end_effector=context.end_effector,
+            remaining_blocks=[b.position for b in context.blocks],
+            time_stopped_s=context.time_stopped_s,
+            condition=context.condition or None,
+        )
+    )
+
+
+def prompt_version() -> str:
+    """The version key of the Prompt 3 rendering in use (e.g. ``"decision@thesis-1"``)."""
+    try:
+        from gptally.prompts import PROMPTS
+    except ImportError:  # pragma: no cover
+        return PROMPT3_VERSION
+    return str(PROMPTS["decision"].key)
 
 
 class LLMDecider(Decider):
