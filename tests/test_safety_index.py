@@ -370,3 +370,24 @@ def test_cli_bad_input_is_one_line(capsys):
     err = capsys.readouterr().err
     assert code == 2
     assert err.count("\n") == 1 and "human_pos" in err
+
+
+@fast
+@given(unit, st.floats(0.01, 1.5), st.floats(0.0, 3.0), st.floats(0.0, 3.0), gpt)
+def test_moving_away_faster_is_never_more_dangerous(direction, dist, s1, s2, g):
+    """Fig. 3.4: as the separating speed grows the danger keeps decreasing (Section 3.4)."""
+    u = _unit(direction)
+    slow, quick = sorted((s1, s2))
+    human = np.array([0.7, 0.0, 0.1])
+    robot = human - dist * u
+    ds_slow = danger_score(human, robot, 0, -slow * u, gpt_factor=g)
+    ds_quick = danger_score(human, robot, 0, -quick * u, gpt_factor=g)
+    assert ds_quick <= ds_slow
+
+
+def test_literal_impact_option_follows_eq_3_4_as_printed():
+    p = SafetyIndexParams(literal_impact=True)
+    robot = HAND - np.array([0.15, 0.0, 0.0])
+    slow = danger_score(HAND, robot, 0, [-0.2, 0, 0], params=p)
+    quick = danger_score(HAND, robot, 0, [-1.0, 0, 0], params=p)
+    assert quick > slow  # ||J|| grows with any speed in the printed equation

@@ -94,6 +94,10 @@ class SafetyIndexParams:
         gaussian_sigma: standard deviation of the Gaussian f_G of distance [m].
         stop_ds: the arm stops when DS exceeds this (Section 3.5) [-].
         full_speed_si: SI at and above which the speed scale of Eq. 3.15 is 1 [-].
+        literal_impact: use ``+||J||`` in both cases of Eq. 3.4 as printed. By default the
+            impact term is signed like the speed axis of Fig. 3.4 (``-||J||`` when separating,
+            the weighted sum floored at 0), which gives the behaviour the thesis describes:
+            the faster the arm moves away, the lower the danger.
     """
 
     dt: float = 0.1
@@ -108,6 +112,7 @@ class SafetyIndexParams:
     gaussian_sigma: float = 0.24
     stop_ds: float = 0.8
     full_speed_si: float = 0.9
+    literal_impact: bool = False
 
     def __post_init__(self) -> None:
         for field_ in fields(self):
@@ -322,7 +327,14 @@ def _scalar_ds(
     v2 = ww - k * (2.0 * c - k * dd)  # ||v||^2
     impact = p.mass * (math.sqrt(v2) if v2 > 0.0 else 0.0)
     f_g = float(np.exp(dist * dist * p.gaussian_exponent))
-    arg = impact * f_g if original else (impact * p.k1 + f_g * p.k2) * g
+    if original:
+        arg = impact * f_g
+    else:
+        sign = 1.0 if closing or p.literal_impact else -1.0
+        arg = impact * p.k1 * sign + f_g * p.k2
+        if arg < 0.0:
+            arg = 0.0
+        arg = arg * g
     if not closing:
         arg = (1.0 - p.rho) * arg
     ds = 1.0 / (1.0 + float(np.exp(-p.sigmoid_gain * (arg - p.sigmoid_offset))))
@@ -395,8 +407,11 @@ def _batch_ds_unguarded(
         arg = np.multiply(v, f_g, out=v)
     else:
         v *= p.k1
+        if not p.literal_impact:
+            v *= np.where(closing, 1.0, -1.0)
         f_g *= p.k2
         arg = np.add(v, f_g, out=v)
+        np.maximum(arg, 0.0, out=arg)
         arg *= g
     arg *= np.where(closing, 1.0, 1.0 - p.rho)
     arg -= p.sigmoid_offset
