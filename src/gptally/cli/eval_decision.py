@@ -89,6 +89,7 @@ def _help(parser: argparse.ArgumentParser) -> int:
 
 # --------------------------------------------------------------------------- eval decision
 
+
 def _configure_decision(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--suite",
@@ -170,7 +171,9 @@ def run_decision(args: argparse.Namespace) -> int:
                 flags.append(f"{c.uncovered_states} uncovered")
             extra = f"  [{', '.join(flags)}]" if flags else ""
             text = c.condition if len(c.condition) <= 70 else c.condition[:67] + "..."
-            print(f"  {c.id:>4}  acc {c.accuracy:.2f}  bal {c.balanced_accuracy:.2f}  {text}{extra}")
+            print(
+                f"  {c.id:>4}  acc {c.accuracy:.2f}  bal {c.balanced_accuracy:.2f}  {text}{extra}"
+            )
     print(
         f"\noverall: balanced accuracy {report.balanced_accuracy:.3f} "
         f"(pooled {report.pooled_balanced_accuracy:.3f}), median latency "

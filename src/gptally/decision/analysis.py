@@ -24,7 +24,9 @@ from gptally.decision.policy import Condition, Policy
 
 __all__ = ["Finding", "FindingKind", "check_policy"]
 
-FindingKind = Literal["not_understood", "interpreted", "contradiction", "forbidden", "gap", "infeasible"]
+FindingKind = Literal[
+    "not_understood", "interpreted", "contradiction", "forbidden", "gap", "infeasible"
+]
 
 
 @dataclass(frozen=True)
@@ -155,7 +157,9 @@ def check_policy(policy: Policy) -> tuple[Finding, ...]:
         return ()  # nothing to check; the caller reports "not understood" / "no condition"
     compiled = CompiledPolicy(policy)
     grid = _grid(policy)
-    groups: dict[tuple[str, tuple[int, ...], Decision | None], list[tuple[int, int, int, int]]] = {}
+    groups: dict[
+        tuple[FindingKind, tuple[int, ...], Decision | None], list[tuple[int, int, int, int]]
+    ] = {}
     infeasible: dict[tuple[int, ...], list[tuple[int, int, int, int]]] = {}
     for cell in grid.cells():
         a, di, bi, ti = cell
@@ -185,15 +189,13 @@ def check_policy(policy: Policy) -> tuple[Finding, ...]:
             message = (
                 f"Your conditions disagree when {region}: you asked me {asked}. "
                 f"There I will {decision.words}, "
-                + (
-                    "as your priority says."
-                    if policy.priority
-                    else "the more cautious choice."
-                )
+                + ("as your priority says." if policy.priority else "the more cautious choice.")
             )
         elif kind == "forbidden":
             banned = [p for p in policy.forbidden]
-            clauses = clauses + tuple(dict.fromkeys(p.clause or f"never {p.decision}" for p in banned))
+            clauses = clauses + tuple(
+                dict.fromkeys(p.clause or f"never {p.decision}" for p in banned)
+            )
             if not rules and policy.default_clause:
                 clauses = (policy.default_clause, *clauses)
             assert decision is not None

@@ -34,7 +34,7 @@ from gptally.decision.analysis import Finding, check_policy
 from gptally.decision.decision import Decision
 from gptally.decision.policy import Condition, DecisionName, Policy, Prohibition, Rule
 
-__all__ = ["CompileResult", "compile_condition", "MAX_CONDITION_CHARS"]
+__all__ = ["MAX_CONDITION_CHARS", "CompileResult", "compile_condition"]
 
 #: Longest condition text compiled [characters]; longer text is not understood.
 MAX_CONDITION_CHARS = 2000
@@ -75,27 +75,39 @@ _DECISION_PATTERNS: tuple[tuple[str, str], ...] = (
     ),
     (
         "d",
-        r"withdraw(?:s|ing|al|n)?|retreat(?:s|ing)?|back(?:ing)? (?:off|away|up)|mov(?:e|ing) (?:back|away)"
+        r"withdraw(?:s|ing|al|n)?|retreat(?:s|ing)?|back(?:ing)? (?:off|away|up)"
+        r"|mov(?:e|ing) (?:back|away)"
         r"|step(?:ping)? back|retract(?:s|ing)?|pull(?:ing)? back"
         r"|(?:go(?:ing)?|mov(?:e|ing)) (?:back )?to (?:an?|the) (?:intermediate|safe|parking)"
         r" (?:location|position|point|spot)",
     ),
     (
         "w",
-        r"wait(?:s|ing|ed)?|stay(?:s|ing)? (?:still|put|where (?:you are|it is))|remain(?:s|ing)? (?:still|in place|where (?:you are|it is))"
+        r"wait(?:s|ing|ed)?|stay(?:s|ing)? (?:still|put|where (?:you are|it is))"
+        r"|remain(?:s|ing)? (?:still|in place|where (?:you are|it is))"
         r"|hold(?:s|ing)? (?:still|on|(?:your |its )?position)|paus(?:e|es|ing)|stand(?:ing)? still"
         r"|keep(?:ing)? still|be patient|do nothing|stay(?:s|ing)?",
     ),
 )
 
-_DECISION_RE = re.compile(
-    "|".join(f"(?P<{k}>\\b(?:{p})\\b)" for k, p in _DECISION_PATTERNS)
-)
+_DECISION_RE = re.compile("|".join(f"(?P<{k}>\\b(?:{p})\\b)" for k, p in _DECISION_PATTERNS))
 _DECISION_OF = {"w": Decision.WAIT, "d": Decision.WITHDRAW, "c": Decision.CHANGE_OBJECTIVE}
 
 _NUMBER_WORDS = {
-    "no": 0, "zero": 0, "none": 0, "one": 1, "a single": 1, "one single": 1, "single": 1,
-    "a": 1, "an": 1, "two": 2, "three": 3, "four": 4, "five": 5, "six": 6,
+    "no": 0,
+    "zero": 0,
+    "none": 0,
+    "one": 1,
+    "a single": 1,
+    "one single": 1,
+    "single": 1,
+    "a": 1,
+    "an": 1,
+    "two": 2,
+    "three": 3,
+    "four": 4,
+    "five": 5,
+    "six": 6,
 }
 _NUM = r"\d+(?:\.\d+)?|\.\d+"
 _COUNT = r"\d+|no|zero|one single|a single|single|one|two|three|four|five|six|an?"
@@ -118,22 +130,23 @@ _SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _HUMAN = re.compile(
     r"\b(?:human|user|person|people|me|my|i|hands?|arms?|body|head|collaborator|operator|worker|him|her|them)\b"
 )
-_DIST_SUBJECT = re.compile(r"\b(?:distance|objective|goal|target|destination|away|far|close|closer)\b")
-
-_FILLER = set(
-    """
-    always consistently invariably systematically constantly each every time times at all
-    please you your the robot robots it its should must need needs to have has be is are am
-    do does shall will would can could may might just simply then also instead make sure
-    and a an of with in on for from between end effector effectors arm gripper tool current
-    currently that this there here what when whenever while if as long as during case cases
-    situations situation state states by all x d dist distance any kind sort moment
-    ready table objective goal target destination blocks block cubes cube boxes box objects object
-    up still remaining left remain remains available stuck stopped immobilized been being
-    for so now ok okay go going means mean i.e e.g to the yourself same under one it them keep
-    instead rather
-    """.split()
+_DIST_SUBJECT = re.compile(
+    r"\b(?:distance|objective|goal|target|destination|away|far|close|closer)\b"
 )
+
+_FILLER_WORDS = (
+    "always consistently invariably systematically constantly each every time times at "
+    "all please you your the robot robots it its should must need needs to have has be is "
+    "are am do does shall will would can could may might just simply then also instead "
+    "make sure and a an of with in on for from between end effector effectors arm gripper "
+    "tool current currently that this there here what when whenever while if as long as "
+    "during case cases situations situation state states by all x d dist distance any "
+    "kind sort moment ready table objective goal target destination blocks block cubes "
+    "cube boxes box objects object up still remaining left remain remains available stuck "
+    "stopped immobilized been being for so now ok okay go going means mean i.e e.g to the "
+    "yourself same under one it them keep instead rather "
+)
+_FILLER = frozenset(_FILLER_WORDS.split())
 
 
 def _unit_scale(unit: str | None) -> float:
@@ -149,9 +162,15 @@ def _unit_scale(unit: str | None) -> float:
 
 # --------------------------------------------------------------------------- normalisation
 
+
 def _normalise(text: str) -> str:
     t = text.lower()
-    t = t.replace("\u2019", "'").replace("\u2018", "'").replace("\u201c", '"').replace("\u201d", '"')
+    t = (
+        t.replace("\u2019", "'")
+        .replace("\u2018", "'")
+        .replace("\u201c", '"')
+        .replace("\u201d", '"')
+    )
     t = t.replace("\u2264", "<=").replace("\u2265", ">=").replace("&lt;", "<").replace("&gt;", ">")
     t = t.replace("\u2013", "-").replace("\u2014", "-")
     t = re.sub(r"\\text\{([^}]*)\}", r"\1", t)
@@ -166,7 +185,9 @@ def _normalise(text: str) -> str:
     t = re.sub(r"\b(it|that|there|what)'s\b", r"\1 is", t)
     t = re.sub(r"\b(you|we|they|i)'ll\b", r"\1 will", t)
     # "be patient and wait" is one decision, not two
-    t = re.sub(r"\b(?:be patient|stay still|stand still|hold still|keep still|stop) and wait\b", "wait", t)
+    t = re.sub(
+        r"\b(?:be patient|stay still|stand still|hold still|keep still|stop) and wait\b", "wait", t
+    )
     t = re.sub(r"\bwait (?:and|to) (?:be patient|stay still|hold still)\b", "wait", t)
     # "under no circumstances (should you) X" -> "never X"; "under any circumstances" is filler
     t = re.sub(
@@ -183,13 +204,17 @@ def _normalise(text: str) -> str:
         r"\b(?:never ever|do not ever|don't ever|dont ever|do not|don't|dont|must not|mustn't"
         r"|should not|shouldn't|may not|cannot|can't|can not|are not allowed to|is not allowed to"
         r"|not allowed to|are forbidden to|refrain from|avoid|stop yourself from|no)\s+"
-        r"(?=(?:ever\s+|at all\s+|again\s+)*(?:" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b)",
+        r"(?=(?:ever\s+|at all\s+|again\s+)*(?:"
+        + "|".join(p for _, p in _DECISION_PATTERNS)
+        + r")\b)",
         " never ",
         t,
     )
     t = re.sub(r"\bnever\s+(?:ever|at all)\b", "never", t)
     t = re.sub(
-        r"\bwithout\s+(?=(?:" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b)", " and never ", t
+        r"\bwithout\s+(?=(?:" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b)",
+        " and never ",
+        t,
     )
     t = re.sub(
         r"^\s*(?:i want you to|i would like you to|i'd like you to|i need you to|i ask you to"
@@ -197,11 +222,14 @@ def _normalise(text: str) -> str:
         "",
         t,
     )
-    t = re.sub(r"\b(?:and|,) to (?=(?:" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b)", " and ", t)
+    t = re.sub(
+        r"\b(?:and|,) to (?=(?:" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b)", " and ", t
+    )
     # "X is forbidden / not allowed / prohibited" -> "never X"
     t = re.sub(
         r"\b(" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b\s+(?:is|are)\s+"
-        r"(?:forbidden|prohibited|not allowed|not permitted|banned|not an option|out of the question)",
+        r"(?:forbidden|prohibited|not allowed|not permitted|banned|not an option"
+        r"|out of the question)",
         r" never \1",
         t,
     )
@@ -216,13 +244,14 @@ _CONNECTOR = re.compile(r"\s*(?:,\s*(?:and|but)?|\band\b|\bbut\b|\bwhereas\b)\s*
 
 # --------------------------------------------------------------------------- clause parsing
 
+
 @dataclass
 class _Clause:
     text: str  # the user's words (normalised)
     decisions: list[tuple[Decision, int]] = field(default_factory=list)
 
 
-class _NotUnderstood(Exception):
+class _NotUnderstoodError(Exception):
     def __init__(self, clause: str, reason: str) -> None:
         super().__init__(reason)
         self.clause = clause
@@ -247,7 +276,7 @@ def _split_segments(sentence: str) -> list[str]:
     while True:
         split_at = None
         for m in _CONNECTOR.finditer(rest):
-            left, right = rest[: m.start()], rest[m.end():]
+            left, right = rest[: m.start()], rest[m.end() :]
             if _DECISION_RE.search(left) and (
                 _DECISION_RE.search(right) or re.search(r"\bnever\b", right)
             ):
@@ -257,7 +286,7 @@ def _split_segments(sentence: str) -> list[str]:
             pieces.append(rest)
             return [p for p in (x.strip(" ,") for x in pieces) if p]
         pieces.append(rest[: split_at.start()])
-        rest = rest[split_at.end():]
+        rest = rest[split_at.end() :]
 
 
 @dataclass
@@ -273,7 +302,7 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
 
     def put(name: str, value: object) -> None:
         if name in fields and fields[name] != value:
-            raise _NotUnderstood(clause, f"two different values for {name}")
+            raise _NotUnderstoodError(clause, f"two different values for {name}")
         fields[name] = value
 
     t = " " + text + " "
@@ -291,12 +320,13 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
     t = re.sub(
         rf"(?:(?:you )?(?:have|has) been (?:stuck|stopped|waiting|immobilized|blocked) )?"
         rf"(?:(?:stuck|stopped|waiting|immobilized|blocked)\s+)?(?:for\s+)?"
-        rf"(?P<cmp>{_LESS}|{_MORE})\s+(?P<n>{_NUM})\s*{_TIME_UNIT}(?:\s+(?:of waiting|of being stuck))?",
+        rf"(?P<cmp>{_LESS}|{_MORE})\s+(?P<n>{_NUM})\s*{_TIME_UNIT}"
+        r"(?:\s+(?:of waiting|of being stuck))?",
         time_repl,
         t,
     )
     if re.search(rf"(?:{_NUM})\s*{_TIME_UNIT}", t):
-        raise _NotUnderstood(clause, "a time without a comparison")
+        raise _NotUnderstoodError(clause, "a time without a comparison")
 
     # ---- blocks left: "there are 1 blocks left on the table ready to be picked up"
     def count_value(word: str) -> int:
@@ -312,7 +342,7 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
             put("blocks_left_min", n)
         elif comparator in ("fewer than", "less than"):
             if n == 0:
-                raise _NotUnderstood(clause, "fewer than zero blocks")
+                raise _NotUnderstoodError(clause, "fewer than zero blocks")
             put("blocks_left_max", n - 1)
         elif comparator in ("at most", "no more than", "not more than", "up to"):
             put("blocks_left_max", n)
@@ -334,9 +364,11 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
     for phrase in (
         r"(?:the )?table is empty",
         r"nothing (?:is )?left(?: on the table)?",
-        r"no (?:other |more )?(?:blocks?|cubes?|box(?:es)?|objects?) (?:are |is )?(?:left|remaining|available|on the table)",
+        r"no (?:other |more )?(?:blocks?|cubes?|box(?:es)?|objects?) (?:are |is )?"
+        r"(?:left|remaining|available|on the table)",
         r"(?:picking |taking )?the last (?:block|cube|box|object)",
     ):
+
         def zero(m: re.Match[str]) -> str:
             put("blocks_left_min", 0)
             put("blocks_left_max", 0)
@@ -361,7 +393,7 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
         a = float(m.group("a")) * _unit_scale(m.group("ua") or m.group("ub"))
         b = float(m.group("b")) * _unit_scale(m.group("ub") or m.group("ua"))
         if not a < b:
-            raise _NotUnderstood(clause, "an empty distance range")
+            raise _NotUnderstoodError(clause, "an empty distance range")
         dist_put(a, b)
         return " \u27e8r\u27e9 "
 
@@ -383,7 +415,7 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
         comparator = m.group("cmp").strip()
         if re.fullmatch(_LESS, comparator):
             if value <= 0:
-                raise _NotUnderstood(clause, "a distance below zero")
+                raise _NotUnderstoodError(clause, "a distance below zero")
             dist_put(None, value)
         else:
             dist_put(value, None)
@@ -396,12 +428,14 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
         t,
     )
     if re.search(rf"(?:{_NUM})\s*{_LEN_UNIT}", t):
-        raise _NotUnderstood(clause, "a distance without a comparison")
+        raise _NotUnderstoodError(clause, "a distance without a comparison")
 
     # vague distances (documented interpretations)
     def near_repl(m: re.Match[str]) -> str:
         dist_put(None, 0.2)
-        interpreted.append(f"\u201c{m.group(0).strip()}\u201d read as a distance below 0.2 m (Prompt 3)")
+        interpreted.append(
+            f"\u201c{m.group(0).strip()}\u201d read as a distance below 0.2 m (Prompt 3)"
+        )
         return " \u27e8r\u27e9 "
 
     def far_repl(m: re.Match[str]) -> str:
@@ -417,9 +451,9 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
 
     if dist_hits:
         if _HUMAN.search(t):
-            raise _NotUnderstood(clause, "a distance to the person, which a policy cannot test")
+            raise _NotUnderstoodError(clause, "a distance to the person (not in a policy)")
         if not _DIST_SUBJECT.search(text):
-            raise _NotUnderstood(clause, "a distance without saying to what")
+            raise _NotUnderstoodError(clause, "a distance without saying to what")
 
     # ---- action flag
     def picking_repl(m: re.Match[str]) -> str:
@@ -430,7 +464,10 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
         put("action", "placing")
         return " \u27e8a\u27e9 "
 
-    tail = r"(?: (?:up )?(?:an? |the |one |some )?(?:block|cube|box|object|objective)s?)?(?: them| it| one)?(?: phase| stage| motion)?"
+    tail = (
+        r"(?: (?:up )?(?:an? |the |one |some )?(?:block|cube|box|object|objective)s?)?"
+        r"(?: them| it| one)?(?: phase| stage| motion)?"
+    )
     t = re.sub(
         r"\b(?:(?:are|is|am) )?(?:going to |about to |trying to )?(?:the )?"
         r"(?:picking|pick(?:s|ed)? up|pick|grasping|grasp|grabbing|grab|collecting|fetching|taking)"
@@ -442,14 +479,15 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
         r"\b(?:(?:are|is|am) )?(?:going to |about to |trying to )?(?:the )?"
         r"(?:placing|place|putting (?:it |the block |a block )?down|put (?:it |the block )?down"
         r"|depositing|deposit|stacking|stack|dropping (?:it )?off|releasing|carrying|delivering)"
-        + tail + r"(?: (?:on|onto) the stack)?\b",
+        + tail
+        + r"(?: (?:on|onto) the stack)?\b",
         placing_repl,
         t,
     )
     try:
         condition = Condition.model_validate(fields)
     except ValueError as error:
-        raise _NotUnderstood(clause, f"an impossible condition ({error})") from error
+        raise _NotUnderstoodError(clause, f"an impossible condition ({error})") from error
     return t, _CondParse(condition, interpreted)
 
 
@@ -457,10 +495,13 @@ _MARKERS = {
     "otherwise": re.compile(
         r"\b(?:otherwise|else|in (?:all|any|every) other (?:cases?|situations?|states?)"
         r"|in other (?:cases?|situations?)|(?:at )?all other times|the rest of the time"
-        r"|by default|if not|(?:with|at|for) any other distance(?: between the end effector and the objective)?"
+        r"|by default|if not"
+        r"|(?:with|at|for) any other distance(?: between the end effector and the objective)?"
         r"|in any other situation|in the other cases?)\b"
     ),
-    "unless": re.compile(r"\b(?:unless|except (?:when|if|while)|but not (?:when|if|while)|except)\b"),
+    "unless": re.compile(
+        r"\b(?:unless|except (?:when|if|while)|but not (?:when|if|while)|except)\b"
+    ),
     "never": re.compile(r"\bnever\b"),
 }
 
@@ -470,13 +511,15 @@ def _check_leftovers(masked: str, clause: str) -> None:
     words = re.findall(r"[a-z][a-z'.]*|\d+(?:\.\d+)?|[<>=]+", masked)
     unknown = [w for w in words if w.strip(".") not in _FILLER]
     if unknown:
-        raise _NotUnderstood(clause, f"unknown words: {' '.join(unknown[:6])}")
+        raise _NotUnderstoodError(clause, f"unknown words: {' '.join(unknown[:6])}")
 
 
 _PRIORITY_RE = re.compile(
     r"^(?:(?:if|when) in doubt,?\s*(?P<doubt>\u27e8[wdc]\u27e9)"
-    r"|(?:i |you )?prefer\s*(?P<a>\u27e8[wdc]\u27e9)\s*(?:over|to|rather than)\s*(?P<b>\u27e8[wdc]\u27e9)"
-    r"|(?P<c>\u27e8[wdc]\u27e9)\s*(?:takes|has|gets) (?:priority|precedence)(?: over\s*(?P<d>\u27e8[wdc]\u27e9))?"
+    r"|(?:i |you )?prefer\s*(?P<a>\u27e8[wdc]\u27e9)\s*(?:over|to|rather than)"
+    r"\s*(?P<b>\u27e8[wdc]\u27e9)"
+    r"|(?P<c>\u27e8[wdc]\u27e9)\s*(?:takes|has|gets) (?:priority|precedence)"
+    r"(?: over\s*(?P<d>\u27e8[wdc]\u27e9))?"
     r")$"
 )
 
@@ -501,10 +544,10 @@ def _parse_segment(segment: str, out: _Assembly) -> None:
     if back:
         previous = out.rules[-1] if out.rules else None
         if previous is None or previous.unless is None:
-            raise _NotUnderstood(clause, "'in which case' without an 'unless' before it")
+            raise _NotUnderstoodError(clause, "'in which case' without an 'unless' before it")
         decision = _DECISION_OF[back.group(1)[1]]
         out.rules.append(
-            Rule(decision=decision.label, when=previous.unless, clause=clause)  # type: ignore[arg-type]
+            Rule(decision=decision.label, when=previous.unless, clause=clause)
         )
         return
     compact = re.sub(r"\s+", " ", masked).strip(" ,:")
@@ -517,14 +560,14 @@ def _parse_segment(segment: str, out: _Assembly) -> None:
                 out.priority.append(decision)
         return
     if not decisions:
-        raise _NotUnderstood(clause, "no decision (wait, withdraw, change objective) named")
+        raise _NotUnderstoodError(clause, "no decision (wait, withdraw, change objective) named")
     if len(set(decisions)) > 1:
-        raise _NotUnderstood(clause, "several decisions in one clause")
+        raise _NotUnderstoodError(clause, "several decisions in one clause")
     decision = decisions[0]
     kinds = {k for k, rx in _MARKERS.items() if rx.search(masked)}
     for k in kinds:
         masked = _MARKERS[k].sub(" ", masked) if k != "unless" else masked
-    label: DecisionName = decision.label  # type: ignore[assignment]
+    label: DecisionName = decision.label
     if "unless" in kinds:
         parts = _MARKERS["unless"].split(masked, maxsplit=1)
         head, tail = parts[0], parts[1]
@@ -532,10 +575,12 @@ def _parse_segment(segment: str, out: _Assembly) -> None:
         tail_masked, unless = _parse_conditions(tail, clause)
         _check_leftovers(head_masked + " " + tail_masked, clause)
         if unless.condition.is_empty:
-            raise _NotUnderstood(clause, "'unless' without a condition")
+            raise _NotUnderstoodError(clause, "'unless' without a condition")
         if "never" in kinds or "otherwise" in kinds:
-            raise _NotUnderstood(clause, "'unless' mixed with 'never' or 'otherwise'")
-        out.rules.append(Rule(decision=label, when=when.condition, unless=unless.condition, clause=clause))
+            raise _NotUnderstoodError(clause, "'unless' mixed with 'never' or 'otherwise'")
+        out.rules.append(
+            Rule(decision=label, when=when.condition, unless=unless.condition, clause=clause)
+        )
         out.interpreted += [(clause, i) for i in when.interpreted + unless.interpreted]
         return
     rest, cond = _parse_conditions(masked, clause)
@@ -543,11 +588,11 @@ def _parse_segment(segment: str, out: _Assembly) -> None:
     out.interpreted += [(clause, i) for i in cond.interpreted]
     if "never" in kinds:
         if "otherwise" in kinds:
-            raise _NotUnderstood(clause, "'never' mixed with 'otherwise'")
+            raise _NotUnderstoodError(clause, "'never' mixed with 'otherwise'")
         out.prohibitions.append(Prohibition(decision=label, when=cond.condition, clause=clause))
     elif "otherwise" in kinds:
         if not cond.condition.is_empty:
-            raise _NotUnderstood(clause, "'otherwise' with a condition of its own")
+            raise _NotUnderstoodError(clause, "'otherwise' with a condition of its own")
         out.defaults.append((decision, clause))
     else:
         out.rules.append(Rule(decision=label, when=cond.condition, clause=clause))
@@ -581,14 +626,14 @@ def compile_condition(text: str) -> CompileResult:
         return CompileResult(Policy(source_text=source), (finding,), False)
     normal = _normalise(text)
     out = _Assembly()
-    failures: list[_NotUnderstood] = []
+    failures: list[_NotUnderstoodError] = []
     for sentence in _SENTENCE_SPLIT.split(normal):
         if not sentence.strip(" ,:-\"'()"):
             continue
         for segment in _split_segments(sentence):
             try:
                 _parse_segment(segment, out)
-            except _NotUnderstood as error:
+            except _NotUnderstoodError as error:
                 failures.append(error)
     if failures:
         findings = tuple(
@@ -602,16 +647,23 @@ def compile_condition(text: str) -> CompileResult:
         )
         return CompileResult(Policy(source_text=source), findings, False)
 
-    findings: list[Finding] = []
+    notes: list[Finding] = []
     default: Decision | None = None
     default_clause = ""
     if out.defaults:
         options = list(dict.fromkeys(d for d, _ in out.defaults))
-        order = [*out.priority, *(d for d in (Decision.WAIT, Decision.WITHDRAW, Decision.CHANGE_OBJECTIVE) if d not in out.priority)]
+        order = [
+            *out.priority,
+            *(
+                d
+                for d in (Decision.WAIT, Decision.WITHDRAW, Decision.CHANGE_OBJECTIVE)
+                if d not in out.priority
+            ),
+        ]
         default = next(d for d in order if d in options)
         default_clause = next(c for d, c in out.defaults if d is default)
         if len(options) > 1:
-            findings.append(
+            notes.append(
                 Finding(
                     "contradiction",
                     "You gave several different 'otherwise' decisions ("
@@ -624,13 +676,13 @@ def compile_condition(text: str) -> CompileResult:
             )
     policy = Policy(
         rules=tuple(out.rules),
-        default=default.label if default else None,  # type: ignore[arg-type]
+        default=default.label if default else None,
         default_clause=default_clause,
         forbidden=tuple(out.prohibitions),
-        priority=tuple(p.label for p in out.priority) or None,  # type: ignore[arg-type]
+        priority=tuple(p.label for p in out.priority) or None,
         source_text=source,
     )
     for clause, note in out.interpreted:
-        findings.append(Finding("interpreted", f"I read {note}.", (clause,)))
-    findings.extend(check_policy(policy))
-    return CompileResult(policy, tuple(findings), True)
+        notes.append(Finding("interpreted", f"I read {note}.", (clause,)))
+    notes.extend(check_policy(policy))
+    return CompileResult(policy, tuple(notes), True)

@@ -111,6 +111,6 @@ class DecisionCycle:
 
     def __repr__(self) -> str:
         since = "-" if self._last_time is None else f"{self._last_time:g}"
-        return f"DecisionCycle(current={self._last!r}, since={since}, period={self.redecide_after_s})"
-
-
+        return (
+            f"DecisionCycle(current={self._last!r}, since={since}, period={self.redecide_after_s})"
+        )

@@ -8,10 +8,14 @@ numbers Prompt 3 asks the model to answer with (``[1]``, ``[2]``, ``[3]``).
 from __future__ import annotations
 
 import enum
+from typing import Literal
 
 from gptally.errors import InvalidInputError
 
-__all__ = ["CAUTION_ORDER", "Decision", "TaskAction"]
+__all__ = ["CAUTION_ORDER", "Decision", "DecisionName", "TaskAction"]
+
+#: the decisions' names in policies and JSON
+DecisionName = Literal["wait", "withdraw", "change_objective"]
 
 
 class Decision(enum.IntEnum):
@@ -28,9 +32,9 @@ class Decision(enum.IntEnum):
     CHANGE_OBJECTIVE = 3
 
     @property
-    def label(self) -> str:
-        """The lower-case name used in policies and JSON: ``wait``, ``withdraw``, ``change_objective``."""
-        return self.name.lower()
+    def label(self) -> DecisionName:
+        """The lower-case name used in policies and JSON (``wait``, ``change_objective``, ...)."""
+        return _LABELS[self]
 
     @property
     def words(self) -> str:
@@ -51,6 +55,11 @@ class Decision(enum.IntEnum):
         raise InvalidInputError("decision", label, "expected wait, withdraw or change_objective")
 
 
+_LABELS: dict[Decision, DecisionName] = {
+    Decision.WAIT: "wait",
+    Decision.WITHDRAW: "withdraw",
+    Decision.CHANGE_OBJECTIVE: "change_objective",
+}
 _WORDS = {
     Decision.WAIT: "wait",
     Decision.WITHDRAW: "withdraw",

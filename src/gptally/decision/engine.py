@@ -30,7 +30,7 @@ from gptally.decision.policy import Condition, Policy
 __all__ = ["CompiledPolicy", "PolicyVerdict"]
 
 _INF = math.inf
-# condition as a tuple: (action code 0 any / 1 picking / 2 placing, dmin, dmax, bmin, bmax, tmin, tmax)
+# condition tuple: (action 0 any / 1 picking / 2 placing, dmin, dmax, bmin, bmax, tmin, tmax)
 _Cond = tuple[int, float, float, float, float, float, float]
 
 

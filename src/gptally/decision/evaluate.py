@@ -76,7 +76,12 @@ def _entries(items: Any, origin: str) -> tuple[SuiteEntry, ...]:
         if not isinstance(reference, str):
             raise ConfigError(f"{origin}: item {i} has a non-string 'reference'")
         entries.append(
-            SuiteEntry(item["condition"], reference, str(item.get("id", i + 1)), str(item.get("source", "")))
+            SuiteEntry(
+                item["condition"],
+                reference,
+                str(item.get("id", i + 1)),
+                str(item.get("source", "")),
+            )
         )
     return tuple(entries)
 
@@ -92,7 +97,9 @@ def load_suite(name_or_path: str | Path) -> Suite:
     """
     name = str(name_or_path)
     if name in BUILTIN_SUITES:
-        text = resources.files("gptally").joinpath(f"data/conditions/{name}.json").read_text("utf-8")
+        text = (
+            resources.files("gptally").joinpath(f"data/conditions/{name}.json").read_text("utf-8")
+        )
         origin = f"built-in suite {name}"
     else:
         path = Path(name)
@@ -100,7 +107,8 @@ def load_suite(name_or_path: str | Path) -> Suite:
             text = path.read_text("utf-8")
         except OSError as error:
             raise ConfigError(
-                f"suite {name!r} is neither {', '.join(BUILTIN_SUITES)} nor a readable file: {error}"
+                f"suite {name!r} is neither {', '.join(BUILTIN_SUITES)} "
+                f"nor a readable file: {error}"
             ) from error
         origin = str(path)
         name = path.stem
@@ -109,7 +117,11 @@ def load_suite(name_or_path: str | Path) -> Suite:
     except json.JSONDecodeError as error:
         raise ConfigError(f"{origin}: invalid JSON: {error}") from error
     if isinstance(data, dict):
-        return Suite(str(data.get("suite", name)), _entries(data.get("conditions"), origin), str(data.get("citation", "")))
+        return Suite(
+            str(data.get("suite", name)),
+            _entries(data.get("conditions"), origin),
+            str(data.get("citation", "")),
+        )
     return Suite(name, _entries(data, origin))
 
 

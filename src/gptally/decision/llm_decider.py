@@ -85,7 +85,7 @@ def render_prompt3(context: DecisionContext) -> list[ChatMessage]:
     target = "objective block" if picking else "objective"
     boxes = " ".join(
         f"{b.name}: {format_point(b.position)} dist = ({_num(d)}m),"
-        for b, d in zip(context.blocks, context.block_distances_m)
+        for b, d in zip(context.blocks, context.block_distances_m, strict=True)
     )
     state = (
         f"The robot (you) is currently trying to {doing}. The position of the current {target} "
@@ -95,7 +95,8 @@ def render_prompt3(context: DecisionContext) -> list[ChatMessage]:
         f"{n} objects are the following: {boxes} The distance between the end effector of the "
         f"robot and the current objective is {_num(context.distance_to_objective_m)}m. The robot "
         "is stuck because it is in a dangerous situation which prevents him from moving closer "
-        f"to the objective. The position of the end-effector is {format_point(context.end_effector)}."
+        "to the objective. The position of the end-effector is "
+        f"{format_point(context.end_effector)}."
     )
     request = context.condition.strip() or "None."
     text = (
@@ -203,14 +204,20 @@ class LLMDecider(Decider):
             )
         latency = time.perf_counter() - start
         text = response.text if isinstance(response.text, str) else str(response.text)
-        tokens = {
-            "prompt_tokens": response.prompt_tokens,
-            "completion_tokens": response.completion_tokens,
-        }
+        prompt_tokens, completion_tokens = response.prompt_tokens, response.completion_tokens
         try:
             decision = parse_decision(text)
         except ParseError as error:
             return DecisionOutcome(
-                None, self.kind, "no-answer", text, latency, reason=error.reason, **tokens
+                None,
+                self.kind,
+                "no-answer",
+                text,
+                latency,
+                prompt_tokens,
+                completion_tokens,
+                reason=error.reason,
             )
-        return DecisionOutcome(decision, self.kind, "answer", text, latency, **tokens)
+        return DecisionOutcome(
+            decision, self.kind, "answer", text, latency, prompt_tokens, completion_tokens
+        )

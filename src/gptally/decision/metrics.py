@@ -45,4 +45,6 @@ def accuracy(predictions: Sequence[Decision | None], labels: Sequence[Decision])
         InvalidInputError: different lengths, no labels, or a None label.
     """
     _check(predictions, labels)
-    return sum(1 for p, y in zip(predictions, labels) if p is not None and p == y) / len(labels)
+    return sum(
+        1 for p, y in zip(predictions, labels, strict=True) if p is not None and p == y
+    ) / len(labels)

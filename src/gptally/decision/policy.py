@@ -30,7 +30,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from gptally.decision.decision import Decision
+from gptally.decision.decision import Decision, DecisionName
 
 __all__ = [
     "Condition",
@@ -41,7 +41,6 @@ __all__ = [
     "policy_json_schema",
 ]
 
-DecisionName = Literal["wait", "withdraw", "change_objective"]
 ActionName = Literal["picking", "placing"]
 
 
@@ -58,21 +57,21 @@ def _finite(value: float | None) -> float | None:
 class Condition(_Model):
     """A conjunction of interval tests over the decision state (all optional)."""
 
-    action: ActionName | None = Field(None, description="picking or placing; null = either")
+    action: ActionName | None = Field(default=None, description="picking or placing; null = either")
     distance_min_m: float | None = Field(
-        None, ge=0.0, description="end effector to objective distance >= this [m]"
+        default=None, ge=0.0, description="end effector to objective distance >= this [m]"
     )
     distance_max_m: float | None = Field(
-        None, gt=0.0, description="end effector to objective distance < this [m]"
+        default=None, gt=0.0, description="end effector to objective distance < this [m]"
     )
-    blocks_left_min: int | None = Field(None, ge=0, description="blocks left >= this")
-    blocks_left_max: int | None = Field(None, ge=0, description="blocks left <= this")
-    time_min_s: float | None = Field(None, ge=0.0, description="time stopped >= this [s]")
-    time_max_s: float | None = Field(None, gt=0.0, description="time stopped < this [s]")
+    blocks_left_min: int | None = Field(default=None, ge=0, description="blocks left >= this")
+    blocks_left_max: int | None = Field(default=None, ge=0, description="blocks left <= this")
+    time_min_s: float | None = Field(default=None, ge=0.0, description="time stopped >= this [s]")
+    time_max_s: float | None = Field(default=None, gt=0.0, description="time stopped < this [s]")
 
-    _check_finite = field_validator(
-        "distance_min_m", "distance_max_m", "time_min_s", "time_max_s"
-    )(_finite)
+    _check_finite = field_validator("distance_min_m", "distance_max_m", "time_min_s", "time_max_s")(
+        _finite
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> Condition:
@@ -94,7 +93,7 @@ class Condition(_Model):
         return all(v is None for v in self.model_dump().values())
 
     def describe(self) -> str:
-        """The condition in words, e.g. ``"picking and the distance to the objective is < 0.2 m"``."""
+        """The condition in words, e.g. ``"picking and 1 block left"``."""
         parts: list[str] = []
         if self.action is not None:
             parts.append(self.action)
@@ -124,11 +123,15 @@ class Condition(_Model):
         return " and ".join(parts) if parts else "always"
 
 
+def _any() -> Condition:
+    return Condition()
+
+
 class Rule(_Model):
     """Demand ``decision`` where ``when`` holds and ``unless`` does not."""
 
     decision: DecisionName
-    when: Condition = Field(default_factory=Condition)
+    when: Condition = Field(default_factory=_any)
     unless: Condition | None = None
     clause: str = Field("", description="the user's words this rule came from")
 
@@ -151,7 +154,7 @@ class Prohibition(_Model):
     """Forbid ``decision`` where ``when`` holds ("Never withdraw")."""
 
     decision: DecisionName
-    when: Condition = Field(default_factory=Condition)
+    when: Condition = Field(default_factory=_any)
     clause: str = ""
 
 
@@ -159,11 +162,12 @@ class Policy(_Model):
     """A user's condition as typed rules (see the module docstring for the semantics)."""
 
     rules: tuple[Rule, ...] = ()
-    default: DecisionName | None = Field(None, description="decision where no rule applies")
+    default: DecisionName | None = Field(default=None, description="decision where no rule applies")
     default_clause: str = ""
     forbidden: tuple[Prohibition, ...] = ()
     priority: tuple[DecisionName, ...] | None = Field(
-        None, description="the user's preference order for resolving conflicts, first = preferred"
+        default=None,
+        description="the user's preference order for resolving conflicts, first = preferred",
     )
     source_text: str = Field("", description="the condition text this policy was compiled from")
 

@@ -108,7 +108,10 @@ class PolicyDecider(Decider):
                 )
                 decision = verdict.decision or decision
             return DecisionOutcome(
-                decision, self.kind, basis, latency_s=time.perf_counter() - start,
+                decision,
+                self.kind,
+                basis,
+                latency_s=time.perf_counter() - start,
                 uncovered=basis == "no-rules",
             )
         verdict = compiled.evaluate(

@@ -74,7 +74,9 @@ class ReferenceCondition:
         Raises:
             ReferenceError: the state is contradictory, uncovered, or its label forbidden.
         """
-        hits = {d for d, tests in self.rules if all(t.holds(action, band, blocks_left) for t in tests)}
+        hits = {
+            d for d, tests in self.rules if all(t.holds(action, band, blocks_left) for t in tests)
+        }
         if len(hits) > 1:
             raise ReferenceError(f"reference {self.text!r} is contradictory in a state")
         label = hits.pop() if hits else self.default
@@ -86,7 +88,9 @@ class ReferenceCondition:
 
 
 def _decision(word: str) -> Decision:
-    return {"wait": Decision.WAIT, "withdraw": Decision.WITHDRAW}.get(word, Decision.CHANGE_OBJECTIVE)
+    return {"wait": Decision.WAIT, "withdraw": Decision.WITHDRAW}.get(
+        word, Decision.CHANGE_OBJECTIVE
+    )
 
 
 def _normalise(text: str) -> str:
@@ -110,7 +114,9 @@ def _cond(text: str, whole: str) -> _Test:
     c = text.strip()
     if c in ("picking", "placing"):
         return _Test(action=TaskAction(c))
-    m = re.fullmatch(r"(?:there are )?(\d+) blocks? left(?: on the table ready to be picked up)?", c)
+    m = re.fullmatch(
+        r"(?:there are )?(\d+) blocks? left(?: on the table ready to be picked up)?", c
+    )
     if m:
         return _Test(blocks=int(m.group(1)))
     m = re.fullmatch(r"distance_to_objective is (.+)", c)

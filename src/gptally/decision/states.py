@@ -103,7 +103,7 @@ class DecisionState:
 
 
 def _towards(start: Vec3, goal: Vec3, length: float) -> Vec3:
-    delta = [g - s for s, g in zip(start, goal)]
+    delta = [g - s for s, g in zip(start, goal, strict=True)]
     norm = math.sqrt(sum(c * c for c in delta))
     return (
         start[0] + length * delta[0] / norm,
@@ -134,6 +134,8 @@ def decision_states() -> tuple[DecisionState, ...]:
         for band in (1, 2, 3):
             for layout in (1, 2, 3, 4):
                 states.append(
-                    DecisionState(len(states) + 1, action, band, layout, _context(action, band, layout))
+                    DecisionState(
+                        len(states) + 1, action, band, layout, _context(action, band, layout)
+                    )
                 )
     return tuple(states)
