@@ -273,8 +273,24 @@ _PICK_VERBS = frozenset(
 )
 _MOVE_VERBS = frozenset(
     {
-        "move", "go", "withdraw", "retreat", "park", "shift", "step", "head", "drive", "back",
-        "come", "position", "place", "put", "raise", "lower", "slide", "turn",
+        "move",
+        "go",
+        "withdraw",
+        "retreat",
+        "park",
+        "shift",
+        "step",
+        "head",
+        "drive",
+        "back",
+        "come",
+        "position",
+        "place",
+        "put",
+        "raise",
+        "lower",
+        "slide",
+        "turn",
     }
 )
 
@@ -343,10 +359,25 @@ _AMOUNT = re.compile(
     r"(\d+(?:\.\d+)?)\s*(cm|centimet(?:er|re)s?|mm|millimet(?:er|re)s?|m|met(?:er|re)s?)\b"
 )
 _AMOUNT_SCALE = {"c": 0.01, "m": 1.0}
-_CLOSE_WORDS = {"close": False, "closer": False, "near": False, "nearby": False,
-                "closest": True, "nearest": True, "next": False, "beside": False}
-_FAR_WORDS = {"far": False, "farther": False, "further": False, "distant": False,
-              "away": False, "furthest": True, "farthest": True}
+_CLOSE_WORDS = {
+    "close": False,
+    "closer": False,
+    "near": False,
+    "nearby": False,
+    "closest": True,
+    "nearest": True,
+    "next": False,
+    "beside": False,
+}
+_FAR_WORDS = {
+    "far": False,
+    "farther": False,
+    "further": False,
+    "distant": False,
+    "away": False,
+    "furthest": True,
+    "farthest": True,
+}
 _EXCLUDE_WORDS = frozenset({"not", "never", "avoid", "except", "no", "without", "nothing"})
 _INDEX = re.compile(r"\b(?:box|block|cube|object|number|no\.?|#)\s*#?\s*(\d{1,3})\b")
 
@@ -589,7 +620,8 @@ def _find_cues(tokens: Sequence[str]) -> list[Cue]:
         category, weight = _CUES[words]
         end = i + len(words)
         multiplier, negated = _modifiers(tokens, i, last_end)
-        strong = negated and tuple(tokens[end : end + 2]) == ("at", "all")
+        after = tokens[end : end + 4]
+        strong = negated and any(after[k : k + 2] == ["at", "all"] for k in range(3))
         delta = _delta(weight, multiplier, negated, strong)
         cues.append(Cue(" ".join(words), category, weight, multiplier, negated, round(delta, 4)))
         i = last_end = end
@@ -610,8 +642,14 @@ def _phrases(table: PhraseTable, tokens: Sequence[str]) -> list[str]:
 
 
 def _is_not_direction(tokens: Sequence[str], i: int) -> bool:
-    if tokens[i] == "left" and i and (
-        tokens[i - 1] in _OBJECT_NOUNS or tokens[i - 1][0].isdigit() or tokens[i - 1] in _LEFT_OVER
+    if (
+        tokens[i] == "left"
+        and i
+        and (
+            tokens[i - 1] in _OBJECT_NOUNS
+            or tokens[i - 1][0].isdigit()
+            or tokens[i - 1] in _LEFT_OVER
+        )
     ):
         return True  # "1 block left", "nothing left": remaining, not a side
     pair_before = tuple(tokens[i - 1 : i + 1]) if i else ()
@@ -651,9 +689,7 @@ def _reference_after(tokens: Sequence[str], i: int) -> Reference | None:
     return None
 
 
-def _reference_near(
-    tokens: Sequence[str], i: int, *, after_only: bool = False
-) -> Reference | None:
+def _reference_near(tokens: Sequence[str], i: int, *, after_only: bool = False) -> Reference | None:
     """The reference of a direction: after it ("closer to the robot") or just before it
     ("my left", "the stack s left")."""
     reference = _reference_after(tokens, i)
@@ -678,8 +714,11 @@ def _attach_amount(
         return moves
     value = float(amounts[0].group(1))
     unit = amounts[0].group(2)
-    metres = value * (0.001 if unit.startswith("mm") or unit.startswith("milli") else
-                      _AMOUNT_SCALE.get(unit[0], 1.0))
+    metres = value * (
+        0.001
+        if unit.startswith("mm") or unit.startswith("milli")
+        else _AMOUNT_SCALE.get(unit[0], 1.0)
+    )
     if not 0.0 < metres <= 2.0:
         return moves
     number = amounts[0].group(1)

@@ -23,8 +23,12 @@ _CONTRACTIONS = (
     (re.compile(r"\bcan'?t\b"), "can not"),
     (re.compile(r"\bwon'?t\b"), "will not"),
     (re.compile(r"\bain'?t\b"), "am not"),
-    (re.compile(r"\b(do|does|did|is|are|was|were|have|has|had|could|would|should|must|need)n'?t\b"),
-     r"\1 not"),
+    (
+        re.compile(
+            r"\b(do|does|did|is|are|was|were|have|has|had|could|would|should|must|need)n'?t\b"
+        ),
+        r"\1 not",
+    ),
     (re.compile(r"n't\b"), " not"),
     (re.compile(r"'m\b"), " am"),
     (re.compile(r"'re\b"), " are"),
