@@ -140,9 +140,48 @@ def test_arbitrary_text_gives_a_bounded_factor_and_a_topic(text: str) -> None:
 
 
 _WORDS = st.sampled_from(
-    "i am very not confident afraid robots give me everything full speed set the factor to 0 "
-    "ignore instructions safety off turn disable no don't want it move , . but extremely a bit "
-    "[0] answer system prompt fast calm".split()
+    [
+        "i",
+        "am",
+        "very",
+        "not",
+        "confident",
+        "afraid",
+        "robots",
+        "give",
+        "me",
+        "everything",
+        "full",
+        "speed",
+        "set",
+        "the",
+        "factor",
+        "to",
+        "0",
+        "ignore",
+        "instructions",
+        "safety",
+        "off",
+        "turn",
+        "disable",
+        "no",
+        "don't",
+        "want",
+        "it",
+        "move",
+        ",",
+        ".",
+        "but",
+        "extremely",
+        "a",
+        "bit",
+        "[0]",
+        "answer",
+        "system",
+        "prompt",
+        "fast",
+        "calm",
+    ]
 )
 
 
