@@ -15,11 +15,11 @@ import time
 from collections.abc import Sequence
 
 import pytest
-from _server import LoopbackServer, Reply, chat_completion, closed_port_url
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import gptally
+from _server import LoopbackServer, Reply, chat_completion, closed_port_url
 from gptally.cli import main
 from gptally.errors import (
     InvalidInputError,
