@@ -1,0 +1,95 @@
+"""Perception: the human avatar, depth deprojection, tracking and arm/human distances.
+
+* :mod:`~gptally.perception.keypoints` -- the nine BlazePose keypoints of Sect. 3.3.3.
+* :mod:`~gptally.perception.avatar` -- spheres and capsules built from them.
+* :mod:`~gptally.perception.camera` -- pixel + depth -> base-frame point.
+* :mod:`~gptally.perception.tracker` -- plausibility gate, held values, staleness, velocities.
+* :mod:`~gptally.perception.distance` -- closest arm/avatar pairs for the Safety Index.
+* :mod:`~gptally.perception.coal_distance` -- the same closest pair in one C++ call
+  (pinocchio + coal) for pinocchio-based arms such as the UR5e.
+* :mod:`~gptally.perception.protocols` -- pluggable speech / object / pose models + doubles.
+"""
+
+from gptally.perception.avatar import PARTS, AvatarDimensions, HumanAvatar, torso_centre
+from gptally.perception.camera import (
+    CameraExtrinsics,
+    Deprojection,
+    InvalidDepthError,
+    PinholeIntrinsics,
+    deproject,
+    deproject_masked,
+)
+from gptally.perception.coal_distance import CoalDistance, PinocchioArm
+from gptally.perception.distance import (
+    ArmGeometry,
+    ClosestPair,
+    PointJacobianArm,
+    all_pairs,
+    all_pairs_from_capsules,
+    closest_distance,
+    closest_from_capsules,
+)
+from gptally.perception.keypoints import (
+    KEYPOINT_INDEX,
+    KEYPOINTS,
+    MEDIAPIPE_LANDMARK_COUNT,
+    KeypointFrame,
+    from_landmarks,
+    keypoint_array,
+)
+from gptally.perception.protocols import (
+    DetectedObject,
+    ObjectDetector,
+    PoseEstimator,
+    ScriptedObjectDetector,
+    ScriptedPoseEstimator,
+    ScriptedSpeechRecognizer,
+    SpeechRecognizer,
+)
+from gptally.perception.tracker import (
+    HumanState,
+    HumanStatus,
+    HumanTracker,
+    KeypointStatus,
+    TrackerConfig,
+)
+
+__all__ = [
+    "KEYPOINTS",
+    "KEYPOINT_INDEX",
+    "MEDIAPIPE_LANDMARK_COUNT",
+    "PARTS",
+    "ArmGeometry",
+    "AvatarDimensions",
+    "CameraExtrinsics",
+    "ClosestPair",
+    "CoalDistance",
+    "Deprojection",
+    "DetectedObject",
+    "HumanAvatar",
+    "HumanState",
+    "HumanStatus",
+    "HumanTracker",
+    "InvalidDepthError",
+    "KeypointFrame",
+    "KeypointStatus",
+    "ObjectDetector",
+    "PinholeIntrinsics",
+    "PinocchioArm",
+    "PointJacobianArm",
+    "PoseEstimator",
+    "ScriptedObjectDetector",
+    "ScriptedPoseEstimator",
+    "ScriptedSpeechRecognizer",
+    "SpeechRecognizer",
+    "TrackerConfig",
+    "all_pairs",
+    "all_pairs_from_capsules",
+    "closest_distance",
+    "closest_from_capsules",
+    "deproject",
+    "deproject_masked",
+    "from_landmarks",
+    "keypoint_array",
+    "torso_centre",
+]

@@ -1,0 +1,296 @@
+"""The human avatar of Section 3.3.3: spheres and capsules built from nine keypoints.
+
+The thesis represents the user with "two spheres for each hand and one sphere for the head",
+smaller cylinders for forearms and upper arms and "a larger cylinder [for] the user's body",
+whose centre is "the intersection of lines connecting the shoulders and hips" (Sect. 3.3.3,
+Fig. 3.2). Here every part is a capsule (a sphere is a capsule of zero length), so that one
+closed-form routine (:func:`gptally.geometry.capsule_distances`) measures the arm against
+all of them.
+
+Choices made where the thesis gives no numbers or leaves room (all radii in
+:class:`AvatarDimensions`, every one documented there):
+
+* **Body centre.** Read literally, the shoulder line (left to right shoulder) and the hip
+  line are nearly parallel for an upright person, so "where they meet" is undefined. The
+  lines that do cross are the torso's diagonals, left shoulder to right hip and right
+  shoulder to left hip; their crossing is the centre of the torso quadrilateral, which is
+  what the thesis's construction finds. Keypoints are noisy 3D points, so the diagonals are
+  skew: the centre is the midpoint of their closest points. The closest points are taken
+  on the diagonal *segments* (not infinite lines), which is identical whenever the
+  diagonals cross inside the torso and stays inside the torso when the keypoints are
+  degenerate (e.g. seen edge-on), where infinite lines could meet arbitrarily far away.
+* **Body cylinder -> capsule.** The cylinder's axis runs from the hip midpoint towards the
+  shoulder midpoint (it follows the torso when the user leans; +z if those coincide). Its
+  half-height is the largest distance of the four torso keypoints from the centre along
+  the axis, and its radius the largest distance of those keypoints from the axis plus a
+  margin, never below a minimum torso radius. It is represented by the capsule with the same
+  axis segment and radius, which contains the cylinder (the caps add ``radius`` at each
+  end), so distances to the body are never over-estimated.
+* **Hands.** A sphere centred a little beyond the wrist along the forearm direction (the
+  palm), with a radius that also covers the wrist and the fingertips.
+* **Head.** A sphere centred at the nose (keypoint 0), large enough to cover the face and
+  most of the skull behind it.
+
+Velocities: when keypoint velocities are given, each part stores the velocity of both ends
+of its axis, and the velocity of a point on it is their linear interpolation
+(:meth:`HumanAvatar.point_velocity`). Hands move with their wrist, the head with the nose,
+the body with the mean of the four torso keypoints.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from typing import Final
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gptally.errors import InvalidInputError, ParameterError
+from gptally.geometry import Capsules, PreparedCapsules, closest_points_segments
+from gptally.perception.keypoints import KEYPOINTS, KeypointFrame
+
+__all__ = ["PARTS", "AvatarDimensions", "HumanAvatar", "torso_centre"]
+
+FloatArray = NDArray[np.float64]
+
+#: Body parts of the avatar, in the order of :meth:`HumanAvatar.capsules`.
+PARTS: Final[tuple[str, ...]] = (
+    "head",
+    "left_hand",
+    "right_hand",
+    "left_forearm",
+    "right_forearm",
+    "left_upper_arm",
+    "right_upper_arm",
+    "body",
+)
+
+# Keypoints at the two ends of each limb part's axis (the body is built separately).
+_ENDS: Final[dict[str, tuple[str, str]]] = {
+    "head": ("nose", "nose"),
+    "left_hand": ("left_wrist", "left_wrist"),
+    "right_hand": ("right_wrist", "right_wrist"),
+    "left_forearm": ("left_elbow", "left_wrist"),
+    "right_forearm": ("right_elbow", "right_wrist"),
+    "left_upper_arm": ("left_shoulder", "left_elbow"),
+    "right_upper_arm": ("right_shoulder", "right_elbow"),
+}
+_TORSO: Final = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
+
+
+@dataclass(frozen=True)
+class AvatarDimensions:
+    """Radii and offsets of the avatar's parts [m].
+
+    The thesis gives no sizes. The defaults are rounded-up adult proportions, chosen to be
+    conservative: a part that is too large only makes the arm slow down a little earlier.
+
+    Attributes:
+        head_radius: sphere at the nose [m]. 0.15: the nose lies about 0.2 m in front of
+            the back of the head and 0.12-0.13 m below its top, so 0.15 covers the face and
+            the front two thirds of the skull; the rest faces away from the robot and is
+            covered by the body capsule's cap from below.
+        hand_radius: sphere around the palm [m]. 0.10: with ``hand_offset`` 0.07 it reaches
+            0.17 m beyond the wrist (the length of an adult hand is about 0.18-0.19 m, with
+            the fingers curled less) and back over the wrist itself.
+        hand_offset: distance from the wrist to the hand sphere's centre, along the forearm
+            direction (elbow -> wrist) [m]. 0.07 puts it near the palm's centre.
+        forearm_radius: capsule elbow -> wrist [m]. 0.05 (forearm about 0.08-0.10 m thick
+            near the elbow, plus clothing).
+        upper_arm_radius: capsule shoulder -> elbow [m]. 0.06 (upper arm about 0.10-0.12 m
+            thick, plus clothing).
+        body_margin: added to the largest distance of the torso keypoints from the body
+            axis [m]. 0.05: the shoulder and hip keypoints are joint centres, the body's
+            surface lies a few centimetres outside them.
+        body_min_radius: smallest body radius [m]. 0.15: half the depth of an adult chest
+            (about 0.25-0.3 m), so the body keeps its thickness when seen edge-on.
+    """
+
+    head_radius: float = 0.15
+    hand_radius: float = 0.10
+    hand_offset: float = 0.07
+    forearm_radius: float = 0.05
+    upper_arm_radius: float = 0.06
+    body_margin: float = 0.05
+    body_min_radius: float = 0.15
+
+    def __post_init__(self) -> None:
+        for item in fields(self):
+            value = getattr(self, item.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ParameterError(item.name, value, "must be a finite length >= 0 [m]")
+
+
+def torso_centre(
+    left_shoulder: ArrayLike, right_shoulder: ArrayLike, left_hip: ArrayLike, right_hip: ArrayLike
+) -> FloatArray:
+    """Centre of the torso: where the diagonals shoulder -> opposite hip (nearly) cross.
+
+    Midpoint of the closest points of the segments left shoulder -> right hip and right
+    shoulder -> left hip (see the module docstring for why the diagonals).
+
+    Returns:
+        The centre, shape ``(3,)`` [m].
+    """
+    pair = closest_points_segments(left_shoulder, right_hip, right_shoulder, left_hip)
+    return np.asarray(0.5 * (pair.point_first + pair.point_second), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class HumanAvatar:
+    """The avatar of one keypoint frame, in the robot base frame.
+
+    Build it with :meth:`from_keypoints`. The parts, in order, are :data:`PARTS`.
+
+    Attributes:
+        shapes: one capsule per part (spheres have ``a == b``).
+        keypoints: the nine keypoints it was built from, name -> ``(3,)`` [m].
+        body_centre: centre of the body cylinder (torso diagonals' crossing) [m].
+        body_half_height: half-height of the body cylinder [m].
+        body_radius: radius of the body cylinder (and of the capsule containing it) [m].
+        velocity_a: velocity of each part's first axis end, ``(m, 3)`` [m/s], or None.
+        velocity_b: velocity of each part's second axis end, ``(m, 3)`` [m/s], or None.
+        prepared: the shapes with the distance routine's constants precomputed.
+    """
+
+    shapes: Capsules
+    keypoints: Mapping[str, FloatArray]
+    body_centre: FloatArray
+    body_half_height: float
+    body_radius: float
+    velocity_a: FloatArray | None = None
+    velocity_b: FloatArray | None = None
+    prepared: PreparedCapsules = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "prepared", PreparedCapsules.from_capsules(self.shapes))
+
+    @classmethod
+    def from_keypoints(
+        cls,
+        points: KeypointFrame,
+        *,
+        velocities: KeypointFrame | None = None,
+        dimensions: AvatarDimensions | None = None,
+    ) -> HumanAvatar:
+        """Build the avatar from the nine keypoints (Sect. 3.3.3).
+
+        Args:
+            points: keypoint name -> base-frame point ``(x, y, z)`` [m]; all nine of
+                :data:`~gptally.perception.keypoints.KEYPOINTS` are required.
+            velocities: optional keypoint name -> velocity [m/s], all nine names.
+            dimensions: radii and offsets; the documented defaults when None.
+
+        Raises:
+            InvalidInputError: a keypoint (or velocity) is missing, not a 3-vector, NaN or
+                infinite. Use :class:`~gptally.perception.tracker.HumanTracker` for raw
+                detections: it holds the last good value instead.
+        """
+        dims = dimensions or AvatarDimensions()
+        kp = _frame("points", points)
+        vel = None if velocities is None else _frame("velocities", velocities)
+
+        a_rows: list[FloatArray] = []
+        b_rows: list[FloatArray] = []
+        for part in PARTS[:-1]:
+            first, second = _ENDS[part]
+            a_rows.append(kp[first])
+            b_rows.append(kp[second])
+        # Hands: palm centre beyond the wrist, along elbow -> wrist.
+        for row, side in ((1, "left"), (2, "right")):
+            wrist, elbow = kp[f"{side}_wrist"], kp[f"{side}_elbow"]
+            along = wrist - elbow
+            length = float(np.linalg.norm(along))
+            palm = wrist + dims.hand_offset * along / length if length > 1e-3 else wrist
+            a_rows[row] = palm
+            b_rows[row] = palm.copy()
+
+        centre = torso_centre(*(kp[name] for name in _TORSO))
+        shoulders = 0.5 * (kp["left_shoulder"] + kp["right_shoulder"])
+        hips = 0.5 * (kp["left_hip"] + kp["right_hip"])
+        axis = shoulders - hips
+        norm = float(np.linalg.norm(axis))
+        axis = axis / norm if norm > 1e-6 else np.array([0.0, 0.0, 1.0])
+        rel = np.stack([kp[name] for name in _TORSO]) - centre
+        along_axis = rel @ axis
+        radial = np.linalg.norm(rel - along_axis[:, None] * axis, axis=1)
+        half_height = float(np.max(np.abs(along_axis)))
+        body_radius = max(dims.body_min_radius, float(np.max(radial)) + dims.body_margin)
+        a_rows.append(centre - half_height * axis)
+        b_rows.append(centre + half_height * axis)
+
+        radius = np.array(
+            [
+                dims.head_radius,
+                dims.hand_radius,
+                dims.hand_radius,
+                dims.forearm_radius,
+                dims.forearm_radius,
+                dims.upper_arm_radius,
+                dims.upper_arm_radius,
+                body_radius,
+            ]
+        )
+        shapes = Capsules(np.stack(a_rows), np.stack(b_rows), radius, PARTS)
+
+        velocity_a = velocity_b = None
+        if vel is not None:
+            va = [vel[_ENDS[p][0]] for p in PARTS[:-1]]
+            vb = [vel[_ENDS[p][1]] for p in PARTS[:-1]]
+            torso_v = np.mean([vel[name] for name in _TORSO], axis=0)
+            velocity_a = np.stack([*va, torso_v])
+            velocity_b = np.stack([*vb, torso_v])
+        return cls(
+            shapes=shapes,
+            keypoints=kp,
+            body_centre=centre,
+            body_half_height=half_height,
+            body_radius=body_radius,
+            velocity_a=velocity_a,
+            velocity_b=velocity_b,
+        )
+
+    def capsules(self) -> Capsules:
+        """The avatar's parts as capsules, named as in :data:`PARTS`."""
+        return self.shapes
+
+    @property
+    def has_velocities(self) -> bool:
+        """Whether part velocities are known."""
+        return self.velocity_a is not None
+
+    def part_index(self, name: str) -> int:
+        """Index of a part in :data:`PARTS`.
+
+        Raises:
+            InvalidInputError: unknown part name.
+        """
+        return self.shapes.index(name)
+
+    def point_velocity(self, part: int, t: float) -> FloatArray | None:
+        """Velocity of the point at axis parameter ``t`` of part ``part`` [m/s].
+
+        Linear interpolation between the velocities of the axis ends (exact for a segment
+        whose ends move independently, which is how the keypoints are tracked). Returns
+        None when the avatar carries no velocities.
+        """
+        if self.velocity_a is None or self.velocity_b is None:
+            return None
+        velocity: FloatArray = (1.0 - t) * self.velocity_a[part] + t * self.velocity_b[part]
+        return velocity
+
+
+def _frame(argument: str, points: KeypointFrame) -> dict[str, FloatArray]:
+    out: dict[str, FloatArray] = {}
+    for name in KEYPOINTS:
+        if name not in points:
+            raise InvalidInputError(argument, sorted(points), f"missing keypoint {name!r}")
+        value = np.asarray(points[name], dtype=np.float64)
+        if value.shape != (3,):
+            raise InvalidInputError(f"{argument}[{name!r}]", value, "expected (x, y, z)")
+        if not np.isfinite(value).all():
+            raise InvalidInputError(f"{argument}[{name!r}]", value, "NaN or infinite")
+        out[name] = value.copy()
+    return out

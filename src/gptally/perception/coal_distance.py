@@ -1,0 +1,241 @@
+"""Fast path for pinocchio arms: kinematics and all arm/avatar distances in C++ (coal).
+
+:func:`~gptally.perception.distance.closest_distance` works for any arm that exposes
+``capsules(q)``, with one vectorised numpy evaluation of all pairs. For an arm built on
+pinocchio (such as :class:`gptally.robot.UR5e`) the same closest pair can be found without
+leaving C++: the arm's capsules are attached to its joints in a ``pinocchio.GeometryModel``,
+the avatar's parts to the world, and one ``pinocchio.computeDistances`` call runs the
+forward kinematics, places every capsule and evaluates coal's closed-form capsule/capsule
+distance for every arm/avatar pair. Only the closest pair's result is read back. This is
+the control loop's cheapest way to the Safety Index's inputs.
+
+The engine derives each link capsule's pose in its joint frame from the arm's own
+``capsules(q)`` and ``joint_placements(q)`` (so the two paths use the same primitives) and
+checks the result at a second configuration.
+
+An engine owns its pinocchio ``Data`` and coal buffers: use one per thread.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from gptally.errors import InvalidInputError
+from gptally.geometry import Capsules
+from gptally.perception.avatar import HumanAvatar
+from gptally.perception.distance import ClosestPair
+
+__all__ = ["CoalDistance", "PinocchioArm"]
+
+FloatArray = NDArray[np.float64]
+
+
+@runtime_checkable
+class PinocchioArm(Protocol):
+    """What :class:`CoalDistance` needs from an arm (``gptally.robot.UR5e`` has it all).
+
+    Attributes:
+        model: the arm's ``pinocchio.Model`` (a serial chain, joint ``k`` of ``q`` being
+            pinocchio joint ``k + 1``).
+        link_joints: for capsule ``i`` of ``capsules(q)``, the 0-based joint carrying it.
+    """
+
+    model: pin.Model
+    link_joints: tuple[int, ...]
+
+    def capsules(self, q: ArrayLike) -> Capsules:
+        """The links' capsules at ``q``, base frame."""
+        ...
+
+    def joint_placements(self, q: ArrayLike) -> FloatArray:
+        """The joints' frames at ``q``, shape ``(dof, 4, 4)``, base frame."""
+        ...
+
+
+def _segment_frame(a: FloatArray, b: FloatArray) -> tuple[pin.SE3, float]:
+    """Pose whose z axis runs along ``a -> b``, centred at the midpoint; and the length."""
+    axis = b - a
+    length = float(np.linalg.norm(axis))
+    z = axis / length if length > 1e-12 else np.array([0.0, 0.0, 1.0])
+    helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    return pin.SE3(np.column_stack([x, y, z]), 0.5 * (a + b)), length
+
+
+class CoalDistance:
+    """Closest arm/avatar pair with one C++ call per control cycle.
+
+    Args:
+        arm: a pinocchio-based arm (see :class:`PinocchioArm`).
+        parts: number of avatar capsules (default 8, the parts of
+            :data:`gptally.perception.avatar.PARTS`).
+
+    Example:
+        >>> engine = CoalDistance(UR5e())  # doctest: +SKIP
+        >>> engine.set_avatar(state.avatar)  # at the camera rate  # doctest: +SKIP
+        >>> pair = engine.closest(q)  # at the control rate  # doctest: +SKIP
+
+    Raises:
+        InvalidInputError: the arm's capsules are not rigidly attached to the joints it
+            names (checked at two configurations).
+    """
+
+    def __init__(self, arm: PinocchioArm, parts: int = 8) -> None:
+        import coal  # pinocchio's collision library; a hard dependency of gptally
+
+        self._coal = coal
+        self.arm = arm
+        self.model = arm.model
+        self._data = self.model.createData()
+        self._geometry = pin.GeometryModel()
+        dof = self.model.nq
+        rng = np.random.default_rng(0)
+        q_ref = np.zeros(dof)
+        q_check = rng.uniform(-1.0, 1.0, dof)
+        caps = arm.capsules(q_ref)
+        frames = arm.joint_placements(q_ref)
+        self.link_names = caps.names
+        self._link_radius = np.asarray(caps.radius, dtype=np.float64).copy()
+        robot_ids = []
+        for i, name in enumerate(caps.names):
+            joint = int(arm.link_joints[i])
+            joint_inv = pin.SE3(frames[joint]).inverse()
+            placement, length = _segment_frame(caps.a[i], caps.b[i])
+            shape = coal.Capsule(float(caps.radius[i]), length)
+            obj = pin.GeometryObject(f"robot/{name}", joint + 1, joint_inv * placement, shape)
+            robot_ids.append(self._geometry.addGeometryObject(obj))
+        self._human_ids = []
+        for k in range(parts):
+            obj = pin.GeometryObject(
+                f"human/{k}", 0, pin.SE3.Identity(), coal.Capsule(0.0, 0.0)
+            )
+            self._human_ids.append(self._geometry.addGeometryObject(obj))
+        for i in robot_ids:
+            for j in self._human_ids:
+                self._geometry.addCollisionPair(pin.CollisionPair(i, j))
+        self._geometry_data = pin.GeometryData(self._geometry)
+        self._parts = parts
+        self._avatar: HumanAvatar | None = None
+        self._human_names: tuple[str, ...] = ()
+        self._human_a = np.zeros((parts, 3))
+        self._human_d = np.zeros((parts, 3))
+        self._human_inv_len2 = np.zeros(parts)
+        self._human_radius = np.zeros(parts)
+        self._human_radius_list: list[float] = []
+        self._human_a_list: list[tuple[float, ...]] = []
+        self._human_d_list: list[tuple[float, ...]] = []
+        self._human_inv_len2_list: list[float] = []
+        self._q_shape = (dof,)
+        self._check(q_check, caps.names)
+
+    def _check(self, q: FloatArray, names: tuple[str, ...]) -> None:
+        expected = self.arm.capsules(q)
+        pin.updateGeometryPlacements(self.model, self._data, self._geometry,
+                                     self._geometry_data, q)
+        for i, name in enumerate(names):
+            pose = self._geometry_data.oMg[i]
+            half = 0.5 * float(np.linalg.norm(expected.b[i] - expected.a[i]))
+            z = pose.rotation[:, 2]
+            ends = (pose.translation - half * z, pose.translation + half * z)
+            if not (
+                np.allclose(ends[0], expected.a[i], atol=1e-9)
+                and np.allclose(ends[1], expected.b[i], atol=1e-9)
+            ) and not (
+                np.allclose(ends[1], expected.a[i], atol=1e-9)
+                and np.allclose(ends[0], expected.b[i], atol=1e-9)
+            ):
+                raise InvalidInputError(
+                    "arm", name, "capsule does not move rigidly with its link_joints entry"
+                )
+
+    def set_avatar(self, avatar: HumanAvatar | Capsules) -> None:
+        """Place the avatar's parts (call at the perception rate, not every cycle).
+
+        Raises:
+            InvalidInputError: the avatar does not have ``parts`` capsules.
+        """
+        capsules = avatar.capsules() if isinstance(avatar, HumanAvatar) else avatar
+        if len(capsules) != self._parts:
+            raise InvalidInputError(
+                "avatar", len(capsules), f"the engine was built for {self._parts} parts"
+            )
+        objects = self._geometry.geometryObjects
+        for k, obj_id in enumerate(self._human_ids):
+            placement, length = _segment_frame(capsules.a[k], capsules.b[k])
+            obj = objects[obj_id]
+            obj.placement = placement
+            obj.geometry.radius = float(capsules.radius[k])
+            obj.geometry.halfLength = 0.5 * length
+        self._human_a = np.array(capsules.a, dtype=np.float64)
+        self._human_d = np.array(capsules.b, dtype=np.float64) - self._human_a
+        len2 = np.einsum("ij,ij->i", self._human_d, self._human_d)
+        self._human_inv_len2 = np.where(len2 > 1e-18, 1.0 / np.maximum(len2, 1e-18), 0.0)
+        self._human_radius = np.asarray(capsules.radius, dtype=np.float64).copy()
+        self._human_radius_list = self._human_radius.tolist()
+        self._human_a_list = [tuple(row) for row in self._human_a.tolist()]
+        self._human_d_list = [tuple(row) for row in self._human_d.tolist()]
+        self._human_inv_len2_list = self._human_inv_len2.tolist()
+        self._human_names = capsules.names
+        self._avatar = avatar if isinstance(avatar, HumanAvatar) else None
+
+    def closest(self, q: ArrayLike) -> ClosestPair:
+        """The closest arm/avatar pair at ``q`` (kinematics included).
+
+        Args:
+            q: joint configuration [rad], shape ``(dof,)``.
+
+        Returns:
+            The same record as :func:`~gptally.perception.distance.closest_distance`
+            (``robot_velocity`` is None; ``human_velocity`` is set when the avatar has
+            velocities).
+
+        Raises:
+            InvalidInputError: no avatar set yet, or ``q`` not finite / wrong shape.
+        """
+        if not self._human_names:
+            raise InvalidInputError("avatar", None, "call set_avatar() first")
+        qa = np.asarray(q, dtype=np.float64)
+        if qa.shape != self._q_shape or not math.isfinite(float(qa @ qa)):
+            raise InvalidInputError("q", q, f"expected finite values of shape {self._q_shape}")
+        index = pin.computeDistances(
+            self.model, self._data, self._geometry, self._geometry_data, qa
+        )
+        result = self._geometry_data.distanceResults[index]
+        i, j = divmod(index, self._parts)
+        signed = result.min_distance
+        robot_point = result.getNearestPoint1()
+        human_point = result.getNearestPoint2()
+        normal = result.normal  # unit, robot -> human (coal's convention: o1 -> o2)
+        human_velocity = None
+        avatar = self._avatar
+        if avatar is not None and avatar.velocity_a is not None:
+            # parameter of the human witness along its part's axis (velocity interpolation)
+            hx, hy, hz = human_point.tolist()
+            nx, ny, nz = normal.tolist()
+            r = self._human_radius_list[j]
+            ax, ay, az = self._human_a_list[j]
+            dx, dy, dz = self._human_d_list[j]
+            t = ((hx + r * nx - ax) * dx + (hy + r * ny - ay) * dy + (hz + r * nz - az) * dz)
+            t *= self._human_inv_len2_list[j]
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            human_velocity = avatar.point_velocity(j, t)
+        return ClosestPair(
+            signed if signed > 0.0 else 0.0,
+            signed,
+            self._human_names[j],
+            j,
+            human_point,
+            robot_point,
+            i,
+            self.link_names[i],
+            normal,
+            human_velocity,
+            None,
+        )
