@@ -1,0 +1,43 @@
+"""The robot side of gptally: the :class:`Robot` protocol, the UR5e model, a simulated
+arm, and the QP safety filter.
+
+* :class:`Robot` (with :class:`JointState`, :class:`EndEffectorState`): the contract a
+  real arm's adapter implements.
+* :class:`UR5e`: pinocchio kinematics from the published DH table, joint limits, and a
+  capsule per link for the arm/person distances.
+* :class:`SimulatedArm`: a kinematic UR5e implementing :class:`Robot`.
+* :class:`SafetyFilter`: the QP that keeps joint velocities within the limits and the
+  first-order distance barriers (:class:`Barrier`), returning a :class:`FilterResult`.
+"""
+
+from __future__ import annotations
+
+from gptally.robot.protocol import EndEffectorState, JointState, Robot
+from gptally.robot.qp_filter import Barrier, FilterResult, SafetyFilter
+from gptally.robot.simulated import DEFAULT_NOMINAL_SPEED, DEFAULT_RATE, SimulatedArm
+from gptally.robot.ur5e import (
+    DEFAULT_GRIPPER_OFFSET,
+    DEFAULT_GRIPPER_RADIUS,
+    HOME,
+    JOINT_NAMES,
+    LINK_NAMES,
+    UR5e,
+)
+
+__all__ = [
+    "DEFAULT_GRIPPER_OFFSET",
+    "DEFAULT_GRIPPER_RADIUS",
+    "DEFAULT_NOMINAL_SPEED",
+    "DEFAULT_RATE",
+    "HOME",
+    "JOINT_NAMES",
+    "LINK_NAMES",
+    "Barrier",
+    "EndEffectorState",
+    "FilterResult",
+    "JointState",
+    "Robot",
+    "SafetyFilter",
+    "SimulatedArm",
+    "UR5e",
+]

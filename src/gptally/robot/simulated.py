@@ -1,0 +1,293 @@
+"""A kinematic UR5e that implements :class:`gptally.robot.Robot`: the arm of the simulations.
+
+:class:`SimulatedArm` integrates joint velocities at a fixed rate (default 500 Hz, the
+UR5e's RTDE rate). Besides the :class:`~gptally.robot.Robot` velocity commands it follows
+Cartesian position targets (:meth:`SimulatedArm.move_to`) at a nominal TCP speed times
+the speed scale the safety loop sets every cycle (Eq. 3.15), through damped
+least-squares differential IK on the TCP twist (position tracked, orientation held).
+
+Every step the commanded joint velocity is clipped so that no joint exceeds its speed
+limit and no joint leaves its position range over the step, and then scaled down
+(direction kept) so that the TCP speed never exceeds the commanded Cartesian speed
+times the speed scale. A speed scale of 0 means no motion at all. The model is
+kinematic: a stop is instantaneous (a real UR5e decelerates over some 0.1-0.3 s).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Final, Literal
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from gptally._checks import finite_scalar, finite_vectors
+from gptally.errors import InvalidInputError
+from gptally.robot.protocol import EndEffectorState, JointState
+from gptally.robot.ur5e import UR5e
+
+__all__ = ["DEFAULT_NOMINAL_SPEED", "DEFAULT_RATE", "SimulatedArm"]
+
+#: Control rate of the UR5e's RTDE interface [Hz].
+DEFAULT_RATE: Final = 500.0
+#: Default nominal TCP speed when following targets [m/s]. The thesis's average
+#: end-effector speeds, stops included, are 0.06-0.08 m/s (Tables 5.2-5.4).
+DEFAULT_NOMINAL_SPEED: Final = 0.1
+
+_Mode = Literal["idle", "joint", "cartesian", "target"]
+
+
+def _unit_scale(value: float) -> float:
+    scale = finite_scalar("speed_scale", value)
+    if not 0.0 <= scale <= 1.0:
+        raise InvalidInputError("speed_scale", value, "must lie in [0, 1]")
+    return scale
+
+
+class SimulatedArm:
+    """Kinematic UR5e stepping at a fixed rate; implements :class:`~gptally.robot.Robot`.
+
+    Args:
+        model: the arm model (default ``UR5e()``); its gripper offset defines the TCP.
+        q0: initial joint positions, shape ``(6,)`` [rad] (default ``model.home``).
+        rate: control rate [Hz], > 0; :meth:`step` without argument advances ``1 / rate``.
+        nominal_speed: default TCP speed for :meth:`move_to` [m/s], > 0.
+        damping: damping ``lambda`` of the least-squares IK [m], >= 0.
+        position_gain: proportional gain on the remaining distance to the target [1/s]:
+            the TCP slows down over the last ``speed / position_gain`` metres.
+        orientation_gain: gain holding the orientation [1/s].
+        max_angular_speed: cap on the orientation correction [rad/s] (times the scale).
+        tolerance: a target closer than this counts as reached [m].
+
+    Raises:
+        InvalidInputError: a non-finite or out-of-range argument.
+        JointLimitError: ``q0`` outside the joint limits.
+    """
+
+    def __init__(
+        self,
+        model: UR5e | None = None,
+        *,
+        q0: ArrayLike | None = None,
+        rate: float = DEFAULT_RATE,
+        nominal_speed: float = DEFAULT_NOMINAL_SPEED,
+        damping: float = 0.02,
+        position_gain: float = 20.0,
+        orientation_gain: float = 5.0,
+        max_angular_speed: float = 1.0,
+        tolerance: float = 1e-3,
+    ) -> None:
+        self.model: Final = model if model is not None else UR5e()
+        self.rate: Final = self._positive("rate", rate)
+        self.dt: Final = 1.0 / self.rate
+        self.nominal_speed: Final = self._positive("nominal_speed", nominal_speed)
+        self.damping: Final = self._non_negative("damping", damping)
+        self.position_gain: Final = self._positive("position_gain", position_gain)
+        self.orientation_gain: Final = self._non_negative("orientation_gain", orientation_gain)
+        self.max_angular_speed: Final = self._non_negative("max_angular_speed", max_angular_speed)
+        self.tolerance: Final = self._positive("tolerance", tolerance)
+        self._lower = np.asarray(self.model.lower)
+        self._upper = np.asarray(self.model.upper)
+        self._vmax = np.asarray(self.model.velocity_limit)
+        self._damping_matrix = (self.damping**2) * np.eye(6)
+        self._q = np.zeros(6)
+        self._dq = np.zeros(6)
+        self._time = 0.0
+        self._mode: _Mode = "idle"
+        self._scale = 1.0
+        self._target = np.zeros(3)
+        self._target_speed = self.nominal_speed
+        self._velocity = np.zeros(3)
+        self._joint_velocity = np.zeros(6)
+        self._hold = np.eye(3)
+        self.reset(self.model.home if q0 is None else q0)
+
+    @staticmethod
+    def _positive(name: str, value: float) -> float:
+        number = finite_scalar(name, value)
+        if number <= 0.0:
+            raise InvalidInputError(name, value, "must be > 0")
+        return number
+
+    @staticmethod
+    def _non_negative(name: str, value: float) -> float:
+        number = finite_scalar(name, value)
+        if number < 0.0:
+            raise InvalidInputError(name, value, "must be >= 0")
+        return number
+
+    # ------------------------------------------------------------ state
+    def reset(self, q: ArrayLike, time: float = 0.0) -> None:
+        """Place the arm at rest at ``q`` [rad] and set the clock to ``time`` [s].
+
+        Raises:
+            InvalidInputError, JointLimitError: ``q`` invalid or outside the limits.
+        """
+        array = np.array(q, dtype=np.float64)
+        self.model.check_joint_state(array)
+        self._q = array
+        self._dq = np.zeros(6)
+        self._time = finite_scalar("time", time)
+        self._mode = "idle"
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return self._time
+
+    @property
+    def speed_scale(self) -> float:
+        """The speed scale currently applied, in [0, 1]."""
+        return self._scale
+
+    @property
+    def mode(self) -> str:
+        """``"idle"`` (stopped), ``"joint"``, ``"cartesian"`` or ``"target"``."""
+        return self._mode
+
+    @property
+    def target(self) -> NDArray[np.float64] | None:
+        """The Cartesian target being followed [m], or None outside target mode."""
+        return self._target.copy() if self._mode == "target" else None
+
+    @property
+    def distance_to_target(self) -> float:
+        """Distance from the TCP to the target [m] (``inf`` outside target mode)."""
+        if self._mode != "target":
+            return math.inf
+        return float(np.linalg.norm(self._target - self.model.tcp_position(self._q)))
+
+    @property
+    def target_reached(self) -> bool:
+        """True when following a target and the TCP lies within ``tolerance`` of it."""
+        return self.distance_to_target <= self.tolerance
+
+    def joint_state(self) -> JointState:
+        """Joint positions [rad], the velocity applied over the last step [rad/s], time [s]."""
+        return JointState(q=self._q.copy(), dq=self._dq.copy(), stamp=self._time)
+
+    def end_effector_state(self) -> EndEffectorState:
+        """TCP pose and linear velocity (``J(q) dq`` of the last step) in the base frame."""
+        pose = self.model.tcp_pose(self._q)
+        velocity = self.model.tcp_jacobian(self._q)[:3] @ self._dq
+        return EndEffectorState(
+            position=pose[:3, 3].copy(),
+            rotation=pose[:3, :3].copy(),
+            linear_velocity=velocity,
+            stamp=self._time,
+        )
+
+    # --------------------------------------------------------- commands
+    def set_speed_scale(self, speed_scale: float) -> None:
+        """Set the speed scale in [0, 1] applied to every motion (Eq. 3.15)."""
+        self._scale = _unit_scale(speed_scale)
+
+    def command_joint_velocity(self, dq: ArrayLike, speed_scale: float = 1.0) -> None:
+        """Hold the joint velocity ``speed_scale * dq`` [rad/s] (clipped to the limits)."""
+        array = np.asarray(dq, dtype=np.float64)
+        if array.shape != (6,) or not np.isfinite(array).all():
+            raise InvalidInputError("dq", dq, "expected 6 finite joint velocities")
+        self._scale = _unit_scale(speed_scale)
+        self._joint_velocity = array.copy()
+        self._mode = "joint"
+
+    def command_cartesian_velocity(self, velocity: ArrayLike, speed_scale: float = 1.0) -> None:
+        """Hold the TCP linear velocity ``speed_scale * velocity`` [m/s], orientation held."""
+        array = finite_vectors("velocity", velocity)
+        if array.shape != (3,):
+            raise InvalidInputError("velocity", velocity, "expected shape (3,)")
+        self._scale = _unit_scale(speed_scale)
+        self._enter_cartesian()
+        self._velocity = array.copy()
+        self._mode = "cartesian"
+
+    def move_to(self, target: ArrayLike, speed: float | None = None) -> None:
+        """Follow the Cartesian position ``target`` of the TCP, orientation held.
+
+        The TCP moves straight towards the target at ``speed * speed_scale`` (slowing
+        down near it); :attr:`target_reached` tells when it has arrived. Unreachable
+        targets are approached as closely as the IK and the joint limits allow.
+
+        Args:
+            target: TCP position in the base frame, shape ``(3,)`` [m].
+            speed: nominal TCP speed [m/s], > 0 (default ``nominal_speed``).
+        """
+        point = finite_vectors("target", target)
+        if point.shape != (3,):
+            raise InvalidInputError("target", target, "expected shape (3,)")
+        self._target_speed = self.nominal_speed if speed is None else self._positive("speed", speed)
+        self._enter_cartesian()
+        self._target = point.copy()
+        self._mode = "target"
+
+    def stop(self) -> None:
+        """Stop now (zero velocity) and hold position until the next command."""
+        self._mode = "idle"
+        self._dq = np.zeros(6)
+
+    def _enter_cartesian(self) -> None:
+        if self._mode not in ("cartesian", "target"):
+            self._hold = self.model.tcp_pose(self._q)[:3, :3].copy()
+
+    # ------------------------------------------------------------- step
+    def step(self, dt: float | None = None) -> JointState:
+        """Advance the simulation by ``dt`` [s] (default ``1 / rate``).
+
+        Returns:
+            The joint state after the step.
+        """
+        period = self.dt if dt is None else self._positive("dt", dt)
+        dq = self._velocity_command(period)
+        q = self._q + dq * period
+        np.clip(q, self._lower, self._upper, out=q)  # only rounding can reach this
+        self._q = q
+        self._dq = dq
+        self._time += period
+        return JointState(q=q.copy(), dq=dq.copy(), stamp=self._time)
+
+    def _velocity_command(self, dt: float) -> NDArray[np.float64]:
+        mode, scale = self._mode, self._scale
+        if mode == "idle" or scale <= 0.0:
+            return np.zeros(6)
+        if mode == "joint":
+            dq = self._joint_velocity * scale
+            ratio = float(np.max(np.abs(dq) / self._vmax))
+            if ratio > 1.0:
+                dq = dq / ratio  # keep the direction
+            return self._clip_to_limits(dq, dt)
+
+        q = self._q
+        pose = self.model.tcp_pose(q)
+        jac = self.model.tcp_jacobian(q)
+        if mode == "target":
+            error = self._target - pose[:3, 3]
+            distance = float(np.linalg.norm(error))
+            cap = self._target_speed * scale
+            speed = min(cap, self.position_gain * distance)
+            linear = error * (speed / distance) if distance > 0.0 else np.zeros(3)
+        else:
+            linear = self._velocity * scale
+            cap = float(np.linalg.norm(linear))
+        angular = self.orientation_gain * scale * pin.log3(self._hold @ pose[:3, :3].T)
+        angular_cap = self.max_angular_speed * scale
+        angular_norm = float(np.linalg.norm(angular))
+        if angular_norm > angular_cap:
+            angular *= angular_cap / angular_norm
+        twist = np.concatenate((linear, angular))
+        # damped least squares: dq = J^T (J J^T + lambda^2 I)^-1 twist
+        dq = jac.T @ np.linalg.solve(jac @ jac.T + self._damping_matrix, twist)
+        dq = self._clip_to_limits(dq, dt)
+        tcp_speed = float(np.linalg.norm(jac[:3] @ dq))
+        if tcp_speed > cap:
+            dq *= cap / tcp_speed  # the TCP never outruns speed * scale
+        return dq
+
+    def _clip_to_limits(self, dq: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+        """Clip to the speed limits and to the position range reachable in ``dt``."""
+        low = np.maximum(-self._vmax, (self._lower - self._q) / dt)
+        high = np.minimum(self._vmax, (self._upper - self._q) / dt)
+        return np.clip(dq, low, high)
+
+    def __repr__(self) -> str:
+        return f"SimulatedArm(rate={self.rate!r}, mode={self._mode!r}, time={self._time:.4f})"

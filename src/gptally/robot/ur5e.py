@@ -1,0 +1,504 @@
+"""Kinematic model of the Universal Robots UR5e, built in code with pinocchio.
+
+The chain is built from Universal Robots' published Denavit-Hartenberg table for the
+UR5e (standard DH convention, Universal Robots, "DH parameters for calculations of
+kinematics and dynamics", universal-robots.com support article, UR e-Series table):
+
+====  ============  ==========  ===========
+ i     d_i [m]       a_i [m]     alpha_i
+====  ============  ==========  ===========
+ 1     0.1625        0           pi/2
+ 2     0             -0.425      0
+ 3     0             -0.3922     0
+ 4     0.1333        0           pi/2
+ 5     0.0997        0           -pi/2
+ 6     0.0996        0           0
+====  ============  ==========  ===========
+
+Frames: the *base* frame is the DH frame 0, i.e. the frame the UR controller reports
+TCP poses in (z up along the shoulder-pan axis; note that the ``base_link`` of ROS's
+``ur_description`` is this frame rotated by pi about z). ``tool0`` is the DH frame 6 (the
+flange, z out of the flange). The *TCP* is ``tool0`` translated by ``gripper_offset``
+along the flange z axis.
+
+Limits (UR5e technical specifications): every joint +-2pi except the elbow (+-pi, the
+range usable without self-collision), 180 deg/s on every joint.
+
+Collision primitives: one capsule per moving link, in the link's joint frame. The link
+tubes of the real arm sit beside the DH axes (the upper arm about 0.138 m along the
+shoulder axis, the forearm about 0.007 m), which the capsules reproduce; radii follow
+the UR5e's link diameters (about 0.09-0.13 m, joint housings included):
+
+===========  =========  ==========================================================
+ capsule      radius     segment
+===========  =========  ==========================================================
+ shoulder     0.075 m    base to shoulder height (joint 1 housing, 0.149 m base)
+ upper_arm    0.065 m    shoulder to elbow axis, offset 0.138 m along the axis
+ forearm      0.055 m    elbow to wrist 1 axis, offset 0.007 m
+ wrist_1      0.050 m    along wrist 1 axis up to the wrist 2 axis (d4)
+ wrist_2      0.050 m    along wrist 2 axis up to the wrist 3 axis (d5)
+ wrist_3      0.045 m    along wrist 3 axis up to the flange (d6)
+ gripper      0.050 m    flange to TCP (``gripper_offset``), radius configurable
+===========  =========  ==========================================================
+
+``UR5e.link_names[k]`` names capsule ``k`` and ``UR5e.link_joints[k]`` the (0-based)
+joint whose frame carries it; :meth:`UR5e.point_jacobian` takes the capsule index.
+
+An instance owns one preallocated pinocchio ``Data`` and caches the last configuration,
+so the calls one control cycle makes (FK, capsules, Jacobians at the same ``q``) share
+one kinematics pass. It is therefore not thread-safe: use one instance per thread.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Final
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from gptally._checks import finite_scalar
+from gptally.errors import InvalidInputError, JointLimitError
+from gptally.geometry import Capsules
+
+__all__ = [
+    "DEFAULT_GRIPPER_OFFSET",
+    "DEFAULT_GRIPPER_RADIUS",
+    "DH_A",
+    "DH_ALPHA",
+    "DH_D",
+    "HOME",
+    "JOINT_NAMES",
+    "LINK_NAMES",
+    "UR5e",
+]
+
+#: UR5e standard DH parameters (Universal Robots' published table), metres and radians.
+DH_D: Final = (0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996)
+DH_A: Final = (0.0, -0.425, -0.3922, 0.0, 0.0, 0.0)
+DH_ALPHA: Final = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
+
+#: Joint names as in Universal Robots' ROS description.
+JOINT_NAMES: Final = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
+
+#: One capsule per link, in this order (see the module docstring).
+LINK_NAMES: Final = (
+    "shoulder",
+    "upper_arm",
+    "forearm",
+    "wrist_1",
+    "wrist_2",
+    "wrist_3",
+    "gripper",
+)
+
+#: Default TCP offset along the flange z axis [m]: a typical two-finger gripper. The
+#: thesis used a Robotiq 2F-140 (Section 4.1), whose fingertip TCP lies about 0.2 m
+#: from the flange; pass ``gripper_offset`` to match your tool.
+DEFAULT_GRIPPER_OFFSET: Final = 0.15
+#: Default radius of the gripper capsule [m].
+DEFAULT_GRIPPER_RADIUS: Final = 0.05
+
+#: A configuration facing the user (+x) with the tool pointing down: TCP at about
+#: (0.43, 0.13, 0.26) m with the default gripper offset.
+HOME: Final = (math.pi, -1.7, 1.9, -math.pi / 2 - 0.2, -math.pi / 2, 0.0)
+
+_POSITION_LIMIT = (2 * math.pi, 2 * math.pi, math.pi, 2 * math.pi, 2 * math.pi, 2 * math.pi)
+_VELOCITY_LIMIT = math.pi  # 180 deg/s
+
+# Capsule table: (link name, 0-based joint carrying it, end a, end b, radius) in the
+# joint frame (DH frame i-1 rotated by q_i about its z axis).
+_UPPER_ARM_OFFSET = 0.138
+_FOREARM_OFFSET = 0.007
+_LINK_RADII = (0.075, 0.065, 0.055, 0.050, 0.050, 0.045)
+
+# Slots of the flattened 3x6 matrix [I, -[p]x] (row-major): identity, then the skew part
+# -[p]x = [[0, pz, -py], [-pz, 0, px], [py, -px, 0]] filled from p[source] * sign.
+_EYE_SLOTS = np.array([0, 7, 14])
+_SKEW_SLOTS = np.array([4, 5, 9, 11, 15, 16])
+_SKEW_SOURCE = np.array([2, 1, 2, 0, 1, 0])
+_SKEW_SIGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
+_CROSS_A = np.array([1, 2, 0])
+_CROSS_B = np.array([2, 0, 1])
+
+
+def _dh_placement(i: int) -> pin.SE3:
+    """Constant part Trans_z(d) Trans_x(a) Rot_x(alpha) of the standard DH transform i."""
+    ca, sa = math.cos(DH_ALPHA[i]), math.sin(DH_ALPHA[i])
+    rotation = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
+    return pin.SE3(rotation, np.array([DH_A[i], 0.0, DH_D[i]]))
+
+
+class UR5e:
+    """UR5e kinematics (pinocchio), limits, and capsule collision model.
+
+    Args:
+        gripper_offset: distance from the flange (``tool0``) to the TCP along the flange
+            z axis [m], >= 0. Default :data:`DEFAULT_GRIPPER_OFFSET`.
+        gripper_radius: radius of the gripper capsule [m], > 0.
+
+    Raises:
+        InvalidInputError: a non-finite or out-of-range argument.
+    """
+
+    dof: Final = 6
+
+    def __init__(
+        self,
+        gripper_offset: float = DEFAULT_GRIPPER_OFFSET,
+        gripper_radius: float = DEFAULT_GRIPPER_RADIUS,
+    ) -> None:
+        offset = finite_scalar("gripper_offset", gripper_offset)
+        if offset < 0.0:
+            raise InvalidInputError("gripper_offset", gripper_offset, "must be >= 0")
+        radius = finite_scalar("gripper_radius", gripper_radius)
+        if radius <= 0.0:
+            raise InvalidInputError("gripper_radius", gripper_radius, "must be > 0")
+        self.gripper_offset: Final = offset
+        self.gripper_radius: Final = radius
+
+        self.model = self._build_model()
+        self._data = self.model.createData()
+        self._tool0 = self.model.getFrameId("tool0")
+        self._tcp = self.model.getFrameId("tcp")
+
+        lower = -np.asarray(_POSITION_LIMIT)
+        upper = np.asarray(_POSITION_LIMIT)
+        velocity = np.full(6, _VELOCITY_LIMIT)
+        for array in (lower, upper, velocity):
+            array.setflags(write=False)
+        self.lower: Final[NDArray[np.float64]] = lower
+        """Lower joint position limits [rad] (read-only)."""
+        self.upper: Final[NDArray[np.float64]] = upper
+        """Upper joint position limits [rad] (read-only)."""
+        self.velocity_limit: Final[NDArray[np.float64]] = velocity
+        """Joint speed limits [rad/s] (read-only), symmetric."""
+
+        self.joint_names: Final = JOINT_NAMES
+        self.link_names: Final = LINK_NAMES
+        self.link_joints: Final = (0, 1, 2, 3, 4, 5, 5)
+        """0-based joint index carrying each capsule of :meth:`capsules`."""
+        self.link_radii: Final = (*_LINK_RADII, radius)
+        self.home: Final[NDArray[np.float64]] = np.array(HOME)
+        self.home.setflags(write=False)
+
+        # Capsule end points in their joint frames. Each joint carries at most three
+        # distinct points (joint 6: flange origin, flange, TCP), stored homogeneous and
+        # padded as (6, 4, 3) so that one batched matmul maps them all to the base frame.
+        d1, _, _, d4, d5, d6 = DH_D
+        a2, a3 = DH_A[1], DH_A[2]
+        local = np.zeros((6, 4, 3))
+        local[:, 3, :] = 1.0
+        points = (
+            ((0.0, 0.0, 0.0), (0.0, 0.0, d1)),
+            ((0.0, 0.0, _UPPER_ARM_OFFSET), (a2, 0.0, _UPPER_ARM_OFFSET)),
+            ((0.0, 0.0, _FOREARM_OFFSET), (a3, 0.0, _FOREARM_OFFSET)),
+            ((0.0, 0.0, _FOREARM_OFFSET), (0.0, 0.0, d4)),
+            ((0.0, 0.0, 0.0), (0.0, 0.0, d5)),
+            ((0.0, 0.0, 0.0), (0.0, 0.0, d6), (0.0, 0.0, d6 + offset)),
+        )
+        for joint, joint_points in enumerate(points):
+            for slot, point in enumerate(joint_points):
+                local[joint, :3, slot] = point
+        self._local_points = local
+        # rows of the (6 * 3, 3) world point table holding each capsule's ends
+        self._end_a = np.array([0, 3, 6, 9, 12, 15, 16])
+        self._end_b = np.array([1, 4, 7, 10, 13, 16, 17])
+        self._link_joint_index = np.asarray(self.link_joints)
+        self._radius = np.asarray(self.link_radii)
+        # column mask: joint j moves link k iff j <= link_joints[k]
+        self._column_mask = (np.arange(6)[None, :] <= self._link_joint_index[:, None]).astype(
+            np.float64
+        )
+
+        # cache of the last kinematics pass (keyed by the bytes of q)
+        self._q_key = b""
+        self._placements = np.zeros((6, 4, 4))  # joint frames in the base frame
+        self._placements_valid = False
+        frames = self.model.frames
+        self._tool0_se3 = pin.SE3(frames[self._tool0].placement)
+        self._tcp_se3 = pin.SE3(frames[self._tcp].placement)
+        self._tcp_local = np.array(self._tcp_se3.translation)
+
+    # ------------------------------------------------------------------ model
+    def _build_model(self) -> pin.Model:
+        model = pin.Model()
+        model.name = "ur5e"
+        parent = 0
+        placement = pin.SE3.Identity()
+        for i, name in enumerate(JOINT_NAMES):
+            joint = model.addJoint(parent, pin.JointModelRZ(), placement, name)
+            # The kinematics do not need inertias; a light body keeps pinocchio's
+            # dynamics algorithms usable for callers who want them.
+            model.appendBodyToJoint(joint, pin.Inertia.FromSphere(1.0, 0.05), pin.SE3.Identity())
+            model.addFrame(
+                pin.Frame(f"link_{i + 1}", joint, 0, pin.SE3.Identity(), pin.FrameType.BODY)
+            )
+            parent = joint
+            placement = _dh_placement(i)
+        model.lowerPositionLimit = -np.asarray(_POSITION_LIMIT)
+        model.upperPositionLimit = np.asarray(_POSITION_LIMIT)
+        model.velocityLimit = np.full(6, _VELOCITY_LIMIT)
+        model.addFrame(pin.Frame("tool0", parent, 0, placement, pin.FrameType.OP_FRAME))
+        tcp = placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, self.gripper_offset]))
+        model.addFrame(pin.Frame("tcp", parent, 0, tcp, pin.FrameType.OP_FRAME))
+        return model
+
+    # ------------------------------------------------------------- internals
+    @staticmethod
+    def _as_q(q: ArrayLike, name: str = "q") -> NDArray[np.float64]:
+        array = np.asarray(q, dtype=np.float64)
+        if array.shape != (6,):
+            raise InvalidInputError(name, q, f"expected shape (6,), got {array.shape}")
+        # one dot product is cheaper than isfinite().all() and is NaN/inf iff an entry
+        # is (or the entries are absurdly large, which no joint angle is)
+        if not math.isfinite(float(array @ array)):
+            reason = (
+                "contains NaN or infinite values"
+                if not np.isfinite(array).all()
+                else "magnitude too large"
+            )
+            raise InvalidInputError(name, q, reason)
+        return array
+
+    def _update(self, q: ArrayLike) -> None:
+        """Run one kinematics pass at ``q`` unless it is the cached configuration."""
+        array = self._as_q(q)
+        key = array.tobytes()
+        if key == self._q_key:
+            return
+        # computeJointJacobians computes the joint placements oMi and data.J (WORLD)
+        pin.computeJointJacobians(self.model, self._data, array)
+        self._q_key = key
+        self._placements_valid = False
+
+    def _joint_frames(self) -> NDArray[np.float64]:
+        """The six joint frames of the cached pass, shape (6, 4, 4) (internal buffer)."""
+        if not self._placements_valid:
+            oMi = self._data.oMi
+            placements = self._placements
+            for i in range(6):
+                placements[i] = oMi[i + 1].homogeneous
+            self._placements_valid = True
+        return self._placements
+
+    # --------------------------------------------------------------- public
+    def forward_kinematics(self, q: ArrayLike) -> NDArray[np.float64]:
+        """Pose of the flange ``tool0`` (before the gripper offset) in the base frame.
+
+        Args:
+            q: joint positions, shape ``(6,)`` [rad].
+
+        Returns:
+            The 4x4 homogeneous transform base -> tool0 [m].
+
+        Raises:
+            InvalidInputError: wrong shape, NaN or infinite entries.
+        """
+        self._update(q)
+        pose: NDArray[np.float64] = (self._data.oMi[6] * self._tool0_se3).homogeneous
+        return pose
+
+    def tcp_pose(self, q: ArrayLike) -> NDArray[np.float64]:
+        """Pose of the TCP (flange plus ``gripper_offset`` along its z axis), 4x4 [m]."""
+        self._update(q)
+        pose: NDArray[np.float64] = (self._data.oMi[6] * self._tcp_se3).homogeneous
+        return pose
+
+    def tcp_position(self, q: ArrayLike) -> NDArray[np.float64]:
+        """Position of the TCP in the base frame, shape ``(3,)`` [m]."""
+        self._update(q)
+        position: NDArray[np.float64] = np.array(self._data.oMi[6].act(self._tcp_local))
+        return position
+
+    def joint_placements(self, q: ArrayLike) -> NDArray[np.float64]:
+        """Frames of the six joints in the base frame, shape ``(6, 4, 4)`` (a copy)."""
+        self._update(q)
+        frames: NDArray[np.float64] = self._joint_frames().copy()
+        return frames
+
+    def jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
+        """Geometric Jacobian of ``tool0`` in the base frame (LOCAL_WORLD_ALIGNED).
+
+        Args:
+            q: joint positions, shape ``(6,)`` [rad].
+
+        Returns:
+            Shape ``(6, 6)``: rows 0-2 map ``dq`` to the flange origin's linear velocity
+            [m/s], rows 3-5 to the angular velocity [rad/s], both in base coordinates.
+        """
+        self._update(q)
+        jac: NDArray[np.float64] = pin.getFrameJacobian(
+            self.model, self._data, self._tool0, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+        return jac
+
+    def tcp_jacobian(self, q: ArrayLike) -> NDArray[np.float64]:
+        """Like :meth:`jacobian`, for the TCP (with the gripper offset), shape ``(6, 6)``."""
+        self._update(q)
+        jac: NDArray[np.float64] = pin.getFrameJacobian(
+            self.model, self._data, self._tcp, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+        return jac
+
+    def point_jacobian(
+        self, q: ArrayLike, link_index: int, point: ArrayLike
+    ) -> NDArray[np.float64]:
+        """Linear Jacobian of a point rigidly attached to a link.
+
+        Args:
+            q: joint positions, shape ``(6,)`` [rad].
+            link_index: capsule index ``k`` (``link_names[k]``); the point moves with the
+                joint ``link_joints[k]``.
+            point: the point's current position in the base frame, shape ``(3,)`` [m].
+
+        Returns:
+            Shape ``(3, 6)``: ``v_point = J @ dq`` [m/s] in base coordinates.
+        """
+        jac: NDArray[np.float64] = self.point_jacobians(
+            q, (link_index,), np.asarray(point, dtype=np.float64)[None]
+        )[0]
+        return jac
+
+    def point_jacobians(
+        self, q: ArrayLike, link_indices: Sequence[int] | NDArray[np.int_], points: ArrayLike
+    ) -> NDArray[np.float64]:
+        """Batched :meth:`point_jacobian` for ``m`` points, shape ``(m, 3, 6)``.
+
+        With the world-frame joint Jacobian ``J = [v; w]`` (each joint's twist taken at
+        the base origin), ``J_p = [I, -[p]x] J`` for the joints that move the link and zero
+        for the others.
+
+        Raises:
+            InvalidInputError: an unknown link index, or non-finite points.
+        """
+        links, p = self._check_points(link_indices, points)
+        self._update(q)
+        m = links.size
+        lift = np.zeros((m, 18))
+        lift[:, _EYE_SLOTS] = 1.0
+        lift[:, _SKEW_SLOTS] = p[:, _SKEW_SOURCE] * _SKEW_SIGN
+        jac: NDArray[np.float64] = np.matmul(lift.reshape(m, 3, 6), self._data.J)
+        jac *= self._column_mask[links][:, None, :]
+        return jac
+
+    def projected_point_jacobians(
+        self,
+        q: ArrayLike,
+        link_indices: Sequence[int] | NDArray[np.int_],
+        points: ArrayLike,
+        directions: ArrayLike,
+    ) -> NDArray[np.float64]:
+        """Rows ``n_i^T J_p_i(q)``: the rate of the points along unit directions ``n_i``.
+
+        This is the barrier row of the QP safety filter (the rate of change of a
+        distance whose gradient at the robot witness point is ``n``). Computed without
+        forming the ``3 x 6`` Jacobians: ``n^T [I, -[p]x] J = [n, p x n]^T J``.
+
+        Args:
+            q: joint positions, shape ``(6,)`` [rad].
+            link_indices: capsule index of each point, ``m`` entries.
+            points: the points in the base frame, shape ``(m, 3)`` [m].
+            directions: one direction per point, shape ``(m, 3)`` (not normalised here).
+
+        Returns:
+            Shape ``(m, 6)`` [m/rad].
+        """
+        links, p = self._check_points(link_indices, points)
+        n = np.asarray(directions, dtype=np.float64)
+        if n.shape != p.shape or not np.isfinite(n).all():
+            raise InvalidInputError(
+                "directions", directions, f"expected finite values of shape {p.shape}"
+            )
+        return self._projected_rows(q, links, p, n)
+
+    def _projected_rows(
+        self,
+        q: ArrayLike,
+        links: Sequence[int] | NDArray[np.intp],
+        p: NDArray[np.float64],
+        n: NDArray[np.float64],
+    ) -> NDArray[np.float64]:
+        """:meth:`projected_point_jacobians` without the argument checks (internal)."""
+        self._update(q)
+        wrench = np.empty((len(links), 6))
+        wrench[:, :3] = n
+        # p x n (np.cross is slow on small arrays)
+        wrench[:, 3:] = p[:, _CROSS_A] * n[:, _CROSS_B] - p[:, _CROSS_B] * n[:, _CROSS_A]
+        rows: NDArray[np.float64] = wrench @ self._data.J
+        rows *= self._column_mask[links]
+        return rows
+
+    def _check_points(
+        self, link_indices: Sequence[int] | NDArray[np.int_], points: ArrayLike
+    ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        links = np.asarray(link_indices, dtype=np.intp).reshape(-1)
+        if links.size and (links.min() < 0 or links.max() >= len(LINK_NAMES)):
+            raise InvalidInputError(
+                "link_index", link_indices, f"expected indices in [0, {len(LINK_NAMES) - 1}]"
+            )
+        p = np.asarray(points, dtype=np.float64)
+        if p.shape != (links.size, 3):
+            raise InvalidInputError("points", points, f"expected shape ({links.size}, 3)")
+        if not np.isfinite(p).all():
+            raise InvalidInputError("points", points, "contains NaN or infinite values")
+        return links, p
+
+    def capsules(self, q: ArrayLike) -> Capsules:
+        """Collision capsules of the seven links at ``q`` in the base frame.
+
+        Capsule ``k`` is ``link_names[k]``, carried by joint ``link_joints[k]``; radii are
+        ``link_radii`` (see the module docstring).
+        """
+        self._update(q)
+        frames = self._joint_frames()
+        # (6, 3, 4) @ (6, 4, 3) -> (6, 3, 3): column s = point s of joint i, base frame
+        world = np.matmul(frames[:, :3, :], self._local_points)
+        table = world.transpose(0, 2, 1).reshape(18, 3)
+        return Capsules(
+            a=table[self._end_a],
+            b=table[self._end_b],
+            radius=self._radius.copy(),
+            names=LINK_NAMES,
+        )
+
+    def check_joint_state(self, q: ArrayLike, dq: ArrayLike | None = None) -> None:
+        """Check a joint state against the UR5e's limits.
+
+        Args:
+            q: joint positions, shape ``(6,)`` [rad].
+            dq: joint velocities, shape ``(6,)`` [rad/s], optional.
+
+        Raises:
+            InvalidInputError: wrong shape, NaN or infinite entries.
+            JointLimitError: a position (or speed) outside its limits; names the joint.
+        """
+        positions = self._as_q(q)
+        outside = (positions < self.lower) | (positions > self.upper)
+        if outside.any():
+            j = int(np.argmax(outside))
+            raise JointLimitError(
+                JOINT_NAMES[j], float(positions[j]), float(self.lower[j]), float(self.upper[j])
+            )
+        if dq is None:
+            return
+        velocities = self._as_q(dq, "dq")
+        too_fast = np.abs(velocities) > self.velocity_limit
+        if too_fast.any():
+            j = int(np.argmax(too_fast))
+            limit = float(self.velocity_limit[j])
+            raise JointLimitError(f"{JOINT_NAMES[j]} velocity", float(velocities[j]), -limit, limit)
+
+    def __repr__(self) -> str:
+        return (
+            f"UR5e(gripper_offset={self.gripper_offset!r}, gripper_radius={self.gripper_radius!r})"
+        )
