@@ -40,7 +40,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
-from gptally.constraints import Checked, Constraints, safe_point
+from gptally.constraints import Checked, Constraints, Fallback, Rule, Stay, safe_point
 from gptally.errors import InvalidInputError
 from gptally.workspace import DEFAULT_USER_POSITION, Point
 
@@ -82,6 +82,15 @@ class ObjectiveScene:
     user_position: Point = DEFAULT_USER_POSITION
     robot_base: Point = (0.0, 0.0, 0.0)
     stack_position: Point | None = None
+
+    def listed(self) -> tuple[int, ...]:
+        """Indices of the objects Prompt 6 lists: the real (finite) ones, in order.
+
+        ``box{k}`` of the prompt is ``objects[listed()[k - 1]]``; with no broken entry that
+        is simply ``objects[k - 1]``. A non-finite entry (a perception glitch) is not a
+        real object, so it is neither shown to the model nor choosable.
+        """
+        return tuple(i for i, p in enumerate(self.objects) if safe_point(p) is not None)
 
 
 @dataclass(frozen=True)
@@ -271,8 +280,9 @@ def check_objective_answer(
 ) -> Checked:
     """Parse a Prompt 6 answer ``[i]`` and apply Eq. 3.12 and 3.15 (no model call).
 
-    A box number outside ``1..len(objects)`` is not a remaining object (Eq. 3.12, stay);
-    an answer that names no single integer is no answer (stay). Never raises.
+    ``box{k}`` is the k-th real object (:meth:`ObjectiveScene.listed`). A box number that
+    the prompt did not list is not a remaining object (Eq. 3.12, stay); an answer that names
+    no single integer is no answer (stay). Never raises.
     """
     from gptally.errors import ParseError
     from gptally.parsing import parse_choice
@@ -305,7 +315,18 @@ def check_objective_answer(
             raw=text,
             no_answer_reason=f"parser failed: {type(error).__name__}",
         )
-    return constraints.object_choice(number - 1, scene.objects, scene.robot_position, si, raw=text)
+    listed = scene.listed()
+    if 1 <= number <= len(listed):
+        index = listed[number - 1]
+        return constraints.object_choice(index, scene.objects, scene.robot_position, si, raw=text)
+    here = safe_point(scene.robot_position)
+    fallback = Fallback(
+        Rule.OBJECT_NOT_REMAINING,
+        f"box{number}",
+        here,
+        f"Prompt 6 listed box1..box{len(listed)}: stay",
+    )
+    return Checked(Stay(here), (fallback,), raw=text)
 
 
 def choose_objective_llm(
@@ -341,7 +362,7 @@ def choose_objective_llm(
         key = prompt.key
         messages = prompt.render(
             request=request,
-            boxes=scene.objects,
+            boxes=[scene.objects[i] for i in scene.listed()],
             end_effector=scene.robot_position,
             user_position=scene.user_position,
             base_position=scene.robot_base,
