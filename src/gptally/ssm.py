@@ -1,0 +1,353 @@
+"""A hard speed floor that no words can lift: ISO/TS 15066 speed and separation monitoring.
+
+In the thesis the user's words decide how careful the arm is: GPT_f = 0 switches the Safety
+Index off. gptally keeps that, but above a floor set by the standard collaborative robots are
+certified against. The protective separation distance of ISO/TS 15066 (clause 5.5.4) is
+
+    S_p = S_h + S_r + S_s + C + Z_d + Z_r,
+
+with S_h = v_h (T_r + T_s) the person's approach while the robot reacts and stops,
+S_r = v_r T_r the robot's motion during its reaction time, S_s = v_r^2 / (2 a) its stopping
+distance at a constant deceleration a (so T_s = v_r / a), C the intrusion distance and
+Z_d, Z_r the sensing and robot position uncertainties. Solving S_p(v_r) = d for v_r gives the
+largest robot speed toward the person that keeps S_p <= d (:func:`max_robot_speed`):
+
+    v_max = sqrt(v_h^2 + (a T_r)^2 - 2 a (C + Z_d + Z_r) + 2 a d) - (a T_r + v_h),
+
+and 0 when ``d <= v_h T_r + C + Z_d + Z_r``. With Z_d = Z_r = 0 this is the closed form public
+SSM implementations use.
+
+The limit applies only to the component of the robot's velocity *toward* the person (moving
+away is never restricted), per closest arm/person pair, and is combined with the Safety Index
+speed scale as the minimum of the two (:class:`SpeedGovernor`). v_h is the measured speed of the
+closest body part toward the robot or, when perception cannot measure it, the standard's
+default: 2.0 m/s for a hand/arm approach within 0.5 m, 1.6 m/s (walking) beyond (ISO 13855).
+
+Deliberate deviation from the thesis: with GPT_f = 0 ("no safety evaluation", Section 3.1) the
+Safety Index no longer slows the arm, but this floor still does. Turning the floor off needs an
+explicit ``floor_enabled=False`` and logs a warning every time a controller starts.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, fields
+from typing import Any, Literal, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from gptally.errors import InvalidInputError, ParameterError
+
+__all__ = [
+    "HAND_APPROACH_SPEED",
+    "WALKING_SPEED",
+    "SSMParams",
+    "SeparationPair",
+    "SpeedDecision",
+    "SpeedGovernor",
+    "max_robot_speed",
+    "protective_distance",
+    "ssm_scale",
+]
+
+logger = logging.getLogger("gptally.ssm")
+
+WALKING_SPEED = 1.6
+"""Default human approach speed beyond 0.5 m when it cannot be measured [m/s] (ISO 13855)."""
+HAND_APPROACH_SPEED = 2.0
+"""Default hand/arm approach speed within 0.5 m when it cannot be measured [m/s] (ISO 13855)."""
+
+
+@dataclass(frozen=True)
+class SSMParams:
+    """Constants of the protective separation distance (ISO/TS 15066, clause 5.5.4).
+
+    Universal Robots publishes the UR5e's stopping distances and times per joint as curves of
+    speed, extension and payload rather than as one number; the defaults below are conservative
+    assumptions for a camera-based cell like the thesis's, to be replaced by the values measured
+    on the real installation (the standard requires that anyway).
+
+    Attributes:
+        reaction_time: T_r, from the person's motion to the robot starting to brake: camera
+            frame (30 Hz), pose estimation and the control cycle [s].
+        deceleration: a, constant Cartesian deceleration of the braking arm [m/s^2].
+        intrusion: C, how far a body part can reach past the sensed boundary [m].
+        sensing_uncertainty: Z_d, position uncertainty of the person (depth camera + pose) [m].
+        robot_uncertainty: Z_r, position uncertainty of the robot [m].
+        hand_zone: within this distance the default approach speed is the hand's [m].
+    """
+
+    reaction_time: float = 0.1
+    deceleration: float = 1.5
+    intrusion: float = 0.1
+    sensing_uncertainty: float = 0.05
+    robot_uncertainty: float = 0.01
+    hand_zone: float = 0.5
+
+    def __post_init__(self) -> None:
+        for field_ in fields(self):
+            value = getattr(self, field_.name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ParameterError(field_.name, value, "must be a finite number >= 0")
+        if self.deceleration <= 0:
+            raise ParameterError("deceleration", self.deceleration, "must be > 0")
+
+    @property
+    def margin(self) -> float:
+        """C + Z_d + Z_r [m]."""
+        return self.intrusion + self.sensing_uncertainty + self.robot_uncertainty
+
+    def as_report(self) -> dict[str, float]:
+        """The parameters under the standard's names (SI units)."""
+        return {
+            "T_r": self.reaction_time,
+            "a": self.deceleration,
+            "C": self.intrusion,
+            "Z_d": self.sensing_uncertainty,
+            "Z_r": self.robot_uncertainty,
+        }
+
+    def replace(self, **changes: float) -> SSMParams:
+        """A validated copy with some fields changed."""
+        values = asdict(self)
+        values.update(changes)
+        return SSMParams(**values)
+
+
+DEFAULT_SSM = SSMParams()
+
+
+def default_human_speed(distance: ArrayLike, params: SSMParams = DEFAULT_SSM) -> Any:
+    """The standard's approach speed when perception cannot measure it [m/s].
+
+    Args:
+        distance: separation distance [m].
+    """
+    return np.where(np.asarray(distance) <= params.hand_zone, HAND_APPROACH_SPEED, WALKING_SPEED)
+
+
+def _human_speed(human_speed: ArrayLike | None, distance: ArrayLike, params: SSMParams) -> Any:
+    if human_speed is None:
+        return default_human_speed(distance, params)
+    speed = np.asarray(human_speed, dtype=np.float64)
+    if not np.isfinite(speed).all():
+        raise InvalidInputError("human_speed", human_speed, "must be finite (None: unmeasured)")
+    return np.maximum(speed, 0.0)  # moving away from the robot does not extend the distance
+
+
+def protective_distance(
+    robot_speed: ArrayLike,
+    human_speed: ArrayLike | None = None,
+    *,
+    distance: ArrayLike = 0.0,
+    params: SSMParams = DEFAULT_SSM,
+) -> Any:
+    """Protective separation distance S_p of ISO/TS 15066 for a robot speed toward the person [m].
+
+    Args:
+        robot_speed: v_r, robot speed toward the person (negative counts as 0) [m/s].
+        human_speed: v_h, speed of the person toward the robot; None = unmeasured (default).
+        distance: current distance, only used to pick the unmeasured default speed [m].
+        params: SSM constants.
+    """
+    v_r = np.maximum(np.asarray(robot_speed, dtype=np.float64), 0.0)
+    if not np.isfinite(v_r).all():
+        raise InvalidInputError("robot_speed", robot_speed, "must be finite")
+    v_h = _human_speed(human_speed, distance, params)
+    a, t_r = params.deceleration, params.reaction_time
+    t_s = v_r / a
+    s_h = v_h * (t_r + t_s)
+    s_r = v_r * t_r
+    s_s = v_r * v_r / (2.0 * a)
+    result = s_h + s_r + s_s + params.margin
+    return float(result) if np.ndim(result) == 0 else result
+
+
+def max_robot_speed(
+    distance: ArrayLike,
+    human_speed: ArrayLike | None = None,
+    *,
+    params: SSMParams = DEFAULT_SSM,
+) -> Any:
+    """Largest robot speed toward the person that keeps S_p <= distance [m/s].
+
+    ``v_max = sqrt(v_h^2 + (a T_r)^2 + 2 a (d - C - Z_d - Z_r)) - (a T_r + v_h)``, clipped at 0.
+
+    Args:
+        distance: separation distance d between the robot and the person [m].
+        human_speed: v_h toward the robot [m/s]; None = unmeasured (the standard's default).
+        params: SSM constants.
+    """
+    d = np.asarray(distance, dtype=np.float64)
+    if not np.isfinite(d).all():
+        raise InvalidInputError("distance", distance, "must be finite")
+    v_h = _human_speed(human_speed, d, params)
+    a, t_r = params.deceleration, params.reaction_time
+    radicand = v_h * v_h + (a * t_r) ** 2 + 2.0 * a * (d - params.margin)
+    v_max = np.sqrt(np.maximum(radicand, 0.0)) - (a * t_r + v_h)
+    result = np.maximum(v_max, 0.0)
+    return float(result) if result.ndim == 0 else result
+
+
+def _max_speed_scalar(distance: float, human_speed: float, params: SSMParams) -> float:
+    """Scalar fast path of :func:`max_robot_speed` for the control loop."""
+    a = params.deceleration
+    a_tr = a * params.reaction_time
+    margin = params.intrusion + params.sensing_uncertainty + params.robot_uncertainty
+    radicand = human_speed * human_speed + a_tr * a_tr + 2.0 * a * (distance - margin)
+    if radicand <= 0.0:
+        return 0.0
+    v_max = math.sqrt(radicand) - (a_tr + human_speed)
+    return v_max if v_max > 0.0 else 0.0
+
+
+def ssm_scale(
+    distance: float,
+    robot_speed_toward: float,
+    human_speed_toward: float | None = None,
+    *,
+    params: SSMParams = DEFAULT_SSM,
+) -> float:
+    """Speed scale in [0, 1] that brings the robot's approach speed down to v_max.
+
+    Args:
+        distance: separation distance of the pair [m].
+        robot_speed_toward: component of the (unscaled) robot velocity toward the person [m/s].
+        human_speed_toward: the person's speed toward the robot; None = unmeasured.
+        params: SSM constants.
+
+    Returns:
+        1 when moving away or slower than v_max, ``v_max / robot_speed_toward`` otherwise; 0 for
+        any non-finite input (stop).
+    """
+    if not (math.isfinite(distance) and math.isfinite(robot_speed_toward)):
+        return 0.0
+    if robot_speed_toward <= 0.0:
+        return 1.0  # moving away (or sideways) is not restricted
+    if human_speed_toward is None:
+        v_h = HAND_APPROACH_SPEED if distance <= params.hand_zone else WALKING_SPEED
+    elif math.isfinite(human_speed_toward):
+        v_h = human_speed_toward if human_speed_toward > 0.0 else 0.0
+    else:
+        return 0.0
+    v_max = _max_speed_scalar(distance, v_h, params)
+    if v_max >= robot_speed_toward:
+        return 1.0
+    return v_max / robot_speed_toward
+
+
+@dataclass(frozen=True)
+class SeparationPair:
+    """One closest arm/person pair, as the floor needs it.
+
+    Attributes:
+        distance: separation distance [m].
+        robot_speed_toward: component of the robot point's (unscaled) velocity toward the
+            person, ``v_robot . n`` with ``n`` the unit vector from robot to person [m/s].
+        human_speed_toward: the body part's speed toward the robot, ``-v_human . n`` [m/s];
+            None when perception cannot measure it.
+    """
+
+    distance: float
+    robot_speed_toward: float
+    human_speed_toward: float | None = None
+
+    @staticmethod
+    def from_points(
+        robot_point: ArrayLike,
+        human_point: ArrayLike,
+        robot_velocity: ArrayLike,
+        human_velocity: ArrayLike | None = None,
+        distance: float | None = None,
+    ) -> SeparationPair:
+        """Build a pair from witness points and velocities (base frame, m and m/s).
+
+        Args:
+            robot_point: closest point on the arm [m].
+            human_point: closest point on the person [m].
+            robot_velocity: velocity of the robot point [m/s].
+            human_velocity: velocity of the body part [m/s]; None when not measured.
+            distance: surface distance if known (defaults to the points' distance) [m].
+        """
+        delta = np.asarray(human_point, dtype=np.float64) - np.asarray(robot_point, dtype=float)
+        norm = float(np.linalg.norm(delta))
+        d = norm if distance is None else float(distance)
+        if norm == 0.0:
+            return SeparationPair(d, math.inf, None)  # touching: any motion counts as approach
+        n = delta / norm
+        toward = float(np.dot(np.asarray(robot_velocity, dtype=np.float64), n))
+        human = None
+        if human_velocity is not None:
+            human = float(-np.dot(np.asarray(human_velocity, dtype=np.float64), n))
+        return SeparationPair(d, toward, human)
+
+
+class SpeedDecision(NamedTuple):
+    """The speed scale a controller applies this cycle, and which layer set it.
+
+    Attributes:
+        scale: the applied speed scale in [0, 1].
+        si_scale: the Safety Index's scale (Eq. 3.15).
+        floor_scale: the SSM floor's scale (1 when disabled or unrestricted).
+        limited_by: ``"si"``, ``"floor"`` or ``"none"`` (full speed).
+    """
+
+    scale: float
+    si_scale: float
+    floor_scale: float
+    limited_by: Literal["si", "floor", "none"]
+
+
+class SpeedGovernor:
+    """Combine the Safety Index speed scale with the SSM floor: the minimum of the two.
+
+    Args:
+        params: SSM constants.
+        floor_enabled: the floor is on by default; ``False`` must be said explicitly and logs a
+            warning on every :meth:`start`.
+    """
+
+    def __init__(self, params: SSMParams = DEFAULT_SSM, *, floor_enabled: bool = True) -> None:
+        if not isinstance(params, SSMParams):
+            raise InvalidInputError("params", params, "expected SSMParams")
+        self.params = params
+        self.floor_enabled = bool(floor_enabled)
+
+    def start(self) -> None:
+        """Call when a controller starts: warns when the floor is disabled."""
+        if not self.floor_enabled:
+            logger.warning(
+                "the ISO/TS 15066 speed-and-separation floor is DISABLED: only the Safety Index "
+                "limits the arm's speed near people"
+            )
+
+    def floor_scale(self, pairs: Sequence[SeparationPair]) -> float:
+        """The floor's scale over all pairs (the most restrictive one), in [0, 1]."""
+        if not self.floor_enabled:
+            return 1.0
+        scale = 1.0
+        for pair in pairs:
+            s = ssm_scale(
+                pair.distance, pair.robot_speed_toward, pair.human_speed_toward, params=self.params
+            )
+            if s < scale:
+                scale = s
+        return scale
+
+    def decide(self, si_scale: float, pairs: Sequence[SeparationPair]) -> SpeedDecision:
+        """The speed scale for this cycle.
+
+        Args:
+            si_scale: the Safety Index speed scale (Eq. 3.15); NaN or outside [0, 1] is a stop.
+            pairs: the closest arm/person pairs with the unscaled robot velocity.
+        """
+        si = float(si_scale) if isinstance(si_scale, (float, int)) else 0.0
+        if not 0.0 <= si <= 1.0:  # also NaN
+            si = 0.0
+        floor = self.floor_scale(pairs)
+        if floor < si:
+            return SpeedDecision(floor, si, floor, "floor")
+        return SpeedDecision(si, si, floor, "none" if si >= 1.0 else "si")
