@@ -27,12 +27,22 @@ from gptally.errors import (
     LLMStatusError,
     LLMTimeoutError,
 )
-from gptally.intents import Topic
+from gptally.intents import (
+    Direction,
+    ObjectQuery,
+    Reference,
+    Relation,
+    SpatialMove,
+    Topic,
+    WithdrawRequest,
+)
 from gptally.language import (
     aestimate_gpt_factor_detailed,
     aroute_detailed,
     estimate_gpt_factor,
     estimate_gpt_factor_detailed,
+    interpret_object_query,
+    interpret_withdraw_request,
     route,
     route_detailed,
 )
@@ -363,3 +373,57 @@ def test_cli_bad_input_is_a_one_line_error(capsys: pytest.CaptureFixture[str]) -
     assert main(["gpt-factor", "hi", "--previous", "3"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("gptally gpt-factor: error:") for line in err)
+
+
+# --------------------------------------------------------------------------- spatial intents
+def test_spatial_intents_offline_by_default() -> None:
+    withdraw = interpret_withdraw_request("Move toward the left side of the stack!")
+    assert withdraw.source == "offline" and withdraw.intent is not None
+    assert withdraw.intent.moves[0].direction is Direction.LEFT
+    assert withdraw.intent.moves[0].reference is Reference.STACK
+    query = interpret_object_query("Take a block close to me")
+    assert query.source == "offline" and query.intent is not None
+    assert query.intent.criteria[0].relation is Relation.CLOSE_TO
+    nothing = interpret_object_query("I ate noodles yesterday")
+    assert nothing.intent is None and nothing.source == "offline"
+
+
+def test_spatial_intents_from_a_model_in_structured_mode() -> None:
+    answer = WithdrawRequest(
+        moves=(SpatialMove(direction=Direction.HIGHER, reference=Reference.ROBOT),)
+    ).model_dump_json()
+    llm = FakeLLM(answer)
+    result = interpret_withdraw_request("go up", llm)
+    assert result.source == "llm" and result.prompt == "withdraw_intent@gptally-1"
+    assert result.intent is not None and result.intent.moves[0].direction is Direction.HIGHER
+    messages, structured = llm.requests[0]
+    assert structured is not None and structured.name == "WithdrawRequest"
+    assert "go up" in messages[1].content and '"moves"' in messages[1].content
+    query = interpret_object_query("box 2 please", FakeLLM('{"criteria": [], "index": 2}'))
+    assert query.source == "llm" and query.intent is not None and query.intent.index == 2
+
+
+@pytest.mark.parametrize(
+    "answer",
+    [
+        "[x: 0.3, y: 0.1, z: 0.4]",
+        '{"moves": [], "point": null}',
+        '{"moves": [{"direction": "left"}, {"direction": "right"}], "point": null}',
+        '{"moves": [], "point": {"x": 50, "y": 0, "z": 0}}',
+        LLMTimeoutError("t"),
+    ],
+    ids=repr,
+)
+def test_spatial_intent_failures_fall_back(answer: str | BaseException) -> None:
+    result = interpret_withdraw_request("Move to my left", FakeLLM(answer))
+    assert result.source == "fallback"
+    assert result.intent == OFFLINE.withdraw_request("Move to my left")
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.text(max_size=200), st.text(max_size=200))
+def test_spatial_intents_never_raise_for_model_text(utterance: str, answer: str) -> None:
+    withdraw = interpret_withdraw_request(utterance, FakeLLM(answer))
+    assert withdraw.intent is None or isinstance(withdraw.intent, WithdrawRequest)
+    query = interpret_object_query(utterance, FakeLLM(answer))
+    assert query.intent is None or isinstance(query.intent, ObjectQuery)

@@ -92,8 +92,10 @@ def test_formatted_point_parses_back(point: tuple[float, float, float]) -> None:
 
 # --------------------------------------------------------------------------- registry
 def test_registry_holds_the_six_thesis_prompts() -> None:
-    assert set(PROMPTS) == set(RENDERERS)
-    assert PROMPTS.versions() == dict.fromkeys(RENDERERS, "thesis-1")
+    assert set(PROMPTS) == {*RENDERERS, "withdraw_intent", "object_intent"}
+    versions = PROMPTS.versions()
+    assert {name: versions[name] for name in RENDERERS} == dict.fromkeys(RENDERERS, "thesis-1")
+    assert versions["withdraw_intent"] == versions["object_intent"] == "gptally-1"
     for name in RENDERERS:
         template = PROMPTS[name]
         assert template.key == f"{name}@thesis-1"

@@ -16,6 +16,7 @@ The compiled condition ``Policy`` is defined by the decision module (``gptally.d
 from __future__ import annotations
 
 import copy
+import functools
 import json
 from enum import Enum
 from typing import Any, TypeVar
@@ -277,10 +278,15 @@ def structured_output(model: type[BaseModel], *, strict: bool = True) -> Structu
         model: an intent class, e.g. :class:`SafetyPerception`.
         strict: ask the server to enforce the schema exactly.
     """
+    return StructuredOutput(
+        name=model.__name__, schema=copy.deepcopy(_schema(model, strict)), strict=strict
+    )
+
+
+@functools.lru_cache(maxsize=64)
+def _schema(model: type[BaseModel], strict: bool) -> dict[str, Any]:
     schema = model.model_json_schema()
-    if strict:
-        schema = _strict(copy.deepcopy(schema))
-    return StructuredOutput(name=model.__name__, schema=schema, strict=strict)
+    return _strict(copy.deepcopy(schema)) if strict else schema
 
 
 def parse_structured(model: type[M], text: str) -> M:

@@ -33,31 +33,38 @@ import json
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Generic, Literal, TypeVar
 
 from gptally.errors import InvalidInputError, LLMError, ParseError
 from gptally.intents import (
     GPT_FACTOR_MAX,
     GPT_FACTOR_MIN,
+    ObjectQuery,
     Route,
     SafetyPerception,
     Topic,
+    WithdrawRequest,
+    parse_structured,
     structured_output,
 )
 from gptally.llm.base import LLM, ChatMessage, LLMResponse, StructuredOutput
 from gptally.offline import OfflineGptFactor, OfflineInterpreter
 from gptally.parsing import Interval, parse_choice
-from gptally.prompts import GPT_FACTOR, ROUTER
+from gptally.prompts import GPT_FACTOR, OBJECT_INTENT, ROUTER, WITHDRAW_INTENT, PromptTemplate
 
 __all__ = [
     "GptFactorEstimate",
+    "IntentResult",
     "RouteResult",
     "Source",
     "aestimate_gpt_factor_detailed",
     "aroute_detailed",
     "estimate_gpt_factor",
     "estimate_gpt_factor_detailed",
+    "interpret_object_query",
+    "interpret_withdraw_request",
     "route",
     "route_detailed",
 ]
@@ -479,3 +486,106 @@ def route(text: str, llm: LLM | None = None) -> Topic:
     'safety'
     """
     return route_detailed(text, llm).topic
+
+
+# --------------------------------------------------------------------------- spatial intents
+IntentT = TypeVar("IntentT", WithdrawRequest, ObjectQuery)
+
+
+@dataclass(frozen=True)
+class IntentResult(Generic[IntentT]):
+    """A spatial intent with its provenance.
+
+    Attributes:
+        intent: the request, or ``None`` when neither producer understood one.
+        source: ``"llm"``, ``"offline"`` or ``"fallback"``.
+        raw_text: the model's raw answer (``None`` when no model answered).
+        latency_s: wall time, model call included [s].
+        reason: one human-readable line.
+        prompt: the prompt used (``"withdraw_intent@gptally-1"``, ...), or ``"offline"``.
+        model: the model name the backend reported, when one answered.
+    """
+
+    intent: IntentT | None
+    source: Source
+    raw_text: str | None
+    latency_s: float
+    reason: str
+    prompt: str = "offline"
+    model: str | None = None
+
+
+def _interpret(
+    text: str,
+    llm: LLM | None,
+    model: type[IntentT],
+    template: PromptTemplate,
+    offline: Callable[[str], IntentT | None],
+) -> IntentResult[IntentT]:
+    start = time.perf_counter()
+    text = _check_text(text)
+
+    def from_offline() -> IntentT | None:
+        return offline(text)
+
+    if llm is None:
+        value = from_offline()
+        reason = "offline interpreter" if value is not None else "no request understood"
+        return IntentResult(value, "offline", None, time.perf_counter() - start, reason)
+    raw: str | None = None
+    try:
+        response = llm.complete(template.render(text), structured=structured_output(model))
+        raw = response.text
+        intent = parse_structured(model, response.text)
+    except Exception as error:  # every backend failure has one documented outcome
+        return IntentResult(
+            from_offline(),
+            "fallback",
+            raw,
+            time.perf_counter() - start,
+            f"{_failure_reason(error)}; offline interpreter's answer",
+            template.key,
+        )
+    return IntentResult(
+        intent,
+        "llm",
+        raw,
+        time.perf_counter() - start,
+        "model answered a valid " + model.__name__,
+        template.key,
+        response.model,
+    )
+
+
+def interpret_withdraw_request(
+    text: str, llm: LLM | None = None, *, interpreter: OfflineInterpreter | None = None
+) -> IntentResult[WithdrawRequest]:
+    """The spatial withdrawal request in ``text`` (Section 3.6.1), as a typed intent.
+
+    With a model, gptally's ``withdraw_intent`` prompt asks for JSON following
+    :class:`~gptally.intents.WithdrawRequest`'s schema (structured mode); an invalid answer
+    or a failed request falls back to the offline interpreter. Geometry code (the
+    withdrawal module) turns the intent into a parking position.
+
+    Raises:
+        InvalidInputError: ``text`` is not a string.
+    """
+    offline = _interpreter(interpreter).withdraw_request
+    return _interpret(text, llm, WithdrawRequest, WITHDRAW_INTENT, offline)
+
+
+def interpret_object_query(
+    text: str, llm: LLM | None = None, *, interpreter: OfflineInterpreter | None = None
+) -> IntentResult[ObjectQuery]:
+    """The request for the next block in ``text`` (Section 3.6.2), as a typed intent.
+
+    With a model, gptally's ``object_intent`` prompt asks for JSON following
+    :class:`~gptally.intents.ObjectQuery`'s schema; an invalid answer or a failed request
+    falls back to the offline interpreter. The objective module resolves the query to a
+    block by geometry.
+
+    Raises:
+        InvalidInputError: ``text`` is not a string.
+    """
+    offline = _interpreter(interpreter).object_query
+    return _interpret(text, llm, ObjectQuery, OBJECT_INTENT, offline)

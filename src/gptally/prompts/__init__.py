@@ -1,7 +1,9 @@
 """The thesis's prompts as versioned templates rendered from typed state.
 
 Prompts 1-6 of the appendix (router, GPT_f, decision, modified withdrawal, full-LLM
-withdrawal, objective choice), version ``thesis-1``, in the registry :data:`PROMPTS`:
+withdrawal, objective choice), version ``thesis-1``, and gptally's prompts for the
+structured mode of the spatial intents (``withdraw_intent``, ``object_intent``, version
+``gptally-1``), all in the registry :data:`PROMPTS`:
 
 >>> from gptally.prompts import PROMPTS
 >>> PROMPTS["gpt_factor"].key
@@ -10,6 +12,12 @@ withdrawal, objective choice), version ``thesis-1``, in the registry :data:`PROM
 
 from gptally.prompts.base import PromptRegistry, PromptTemplate
 from gptally.prompts.format import format_distance, format_duration, format_number, format_point
+from gptally.prompts.intents import (
+    OBJECT_INTENT,
+    WITHDRAW_INTENT,
+    render_object_intent,
+    render_withdraw_intent,
+)
 from gptally.prompts.thesis import (
     BASE_POSITION,
     DECISION,
@@ -37,11 +45,13 @@ __all__ = [
     "GPT_FACTOR",
     "MODIFIED_WITHDRAWAL",
     "OBJECTIVE",
+    "OBJECT_INTENT",
     "PROMPTS",
     "ROUTER",
     "STACK_POSITION",
     "THESIS_VERSION",
     "USER_POSITION",
+    "WITHDRAW_INTENT",
     "PromptRegistry",
     "PromptTemplate",
     "format_distance",
@@ -52,6 +62,8 @@ __all__ = [
     "render_full_withdrawal",
     "render_gpt_factor",
     "render_modified_withdrawal",
+    "render_object_intent",
     "render_objective",
     "render_router",
+    "render_withdraw_intent",
 ]
