@@ -220,3 +220,21 @@ def test_cli_json(capsys):
     assert report["v_max"] == pytest.approx(max_robot_speed(0.5, 0.3))
     assert report["protective_distance_at_v_max"] == pytest.approx(0.5)
     assert set(report["parameters"]) == {"T_r", "a", "C", "Z_d", "Z_r"}
+
+
+pair_strategy = st.builds(
+    SeparationPair,
+    distance=st.floats(-0.1, 3.0),
+    robot_speed_toward=st.floats(-3.0, 3.0),
+    human_speed_toward=st.one_of(st.none(), st.floats(-3.0, 3.0)),
+)
+
+
+@fast
+@given(st.lists(pair_strategy, max_size=8), ssm_params)
+def test_governor_floor_is_the_minimum_of_the_pairwise_scales(pairs, p):
+    scales = [
+        ssm_scale(q.distance, q.robot_speed_toward, q.human_speed_toward, params=p) for q in pairs
+    ]
+    expected = min(scales, default=1.0)
+    assert SpeedGovernor(p).floor_scale(pairs) == pytest.approx(expected, abs=1e-12)

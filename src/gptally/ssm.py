@@ -325,16 +325,42 @@ class SpeedGovernor:
             )
 
     def floor_scale(self, pairs: Sequence[SeparationPair]) -> float:
-        """The floor's scale over all pairs (the most restrictive one), in [0, 1]."""
+        """The floor's scale over all pairs (the most restrictive one), in [0, 1].
+
+        Same result as the minimum of :func:`ssm_scale` over the pairs, inlined for the loop.
+        """
         if not self.floor_enabled:
             return 1.0
+        p = self.params
+        a = p.deceleration
+        a_tr = a * p.reaction_time
+        a_tr2 = a_tr * a_tr
+        two_a = 2.0 * a
+        margin = p.margin
+        hand_zone = p.hand_zone
         scale = 1.0
         for pair in pairs:
-            s = ssm_scale(
-                pair.distance, pair.robot_speed_toward, pair.human_speed_toward, params=self.params
-            )
-            if s < scale:
-                scale = s
+            d = pair.distance
+            toward = pair.robot_speed_toward
+            v_h = pair.human_speed_toward
+            if not (math.isfinite(d) and math.isfinite(toward)):
+                if toward > 0.0 or d != d or toward != toward:
+                    return 0.0
+                continue  # moving away at infinite speed is still moving away
+            if toward <= 0.0:
+                continue
+            if v_h is None:
+                v_h = HAND_APPROACH_SPEED if d <= hand_zone else WALKING_SPEED
+            elif not math.isfinite(v_h):
+                return 0.0
+            elif v_h < 0.0:
+                v_h = 0.0
+            radicand = v_h * v_h + a_tr2 + two_a * (d - margin)
+            v_max = math.sqrt(radicand) - (a_tr + v_h) if radicand > 0.0 else 0.0
+            if v_max < toward:
+                s = v_max / toward if v_max > 0.0 else 0.0
+                if s < scale:
+                    scale = s
         return scale
 
     def decide(self, si_scale: float, pairs: Sequence[SeparationPair]) -> SpeedDecision:
