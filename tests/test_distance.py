@@ -189,8 +189,9 @@ def test_coal_engine_agrees_with_numpy(ur5e) -> None:  # type: ignore[no-untyped
             avatar = HumanAvatar.from_keypoints(points, velocities=velocity)
             engine.set_avatar(avatar)
         q = rng.uniform(-math.pi, math.pi, 6)
-        fast = engine.closest(q)
-        slow = closest_distance(ur5e, q, avatar)
+        qd = rng.uniform(-1.0, 1.0, 6)
+        fast = engine.closest(q, qd)
+        slow = closest_distance(ur5e, q, avatar, qd=qd)
         assert fast.signed_distance == pytest.approx(slow.signed_distance, abs=1e-9)
         if fast.signed_distance > 1e-6:
             # same pair (ties aside), same witnesses and normal
@@ -199,7 +200,11 @@ def test_coal_engine_agrees_with_numpy(ur5e) -> None:  # type: ignore[no-untyped
             np.testing.assert_allclose(fast.robot_point, slow.robot_point, atol=1e-7)
             np.testing.assert_allclose(fast.normal, slow.normal, atol=1e-7)
             np.testing.assert_allclose(fast.human_velocity, slow.human_velocity, atol=1e-7)
+            np.testing.assert_allclose(fast.robot_velocity, slow.robot_velocity, atol=1e-7)
+    assert engine.closest(q).robot_velocity is None
     with pytest.raises(InvalidInputError, match="q"):
         engine.closest(np.full(6, np.nan))
+    with pytest.raises(InvalidInputError, match="qd"):
+        engine.closest(np.zeros(6), np.zeros(5))
     with pytest.raises(InvalidInputError, match="parts"):
         engine.set_avatar(Capsules.spheres([[1.0, 0, 0]], [0.1], ["x"]))

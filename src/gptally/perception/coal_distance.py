@@ -104,6 +104,7 @@ class CoalDistance:
         self.link_names = caps.names
         self._link_radius = np.asarray(caps.radius, dtype=np.float64).copy()
         robot_ids = []
+        self._link_joint_ids = [int(j) + 1 for j in arm.link_joints]
         for i, name in enumerate(caps.names):
             joint = int(arm.link_joints[i])
             joint_inv = pin.SE3(frames[joint]).inverse()
@@ -185,25 +186,35 @@ class CoalDistance:
         self._human_names = capsules.names
         self._avatar = avatar if isinstance(avatar, HumanAvatar) else None
 
-    def closest(self, q: ArrayLike) -> ClosestPair:
+    def closest(self, q: ArrayLike, qd: ArrayLike | None = None) -> ClosestPair:
         """The closest arm/avatar pair at ``q`` (kinematics included).
 
         Args:
             q: joint configuration [rad], shape ``(dof,)``.
+            qd: joint velocities [rad/s]; when given, ``robot_velocity`` is the velocity
+                of the robot witness point (first-order kinematics in the same C++ pass).
 
         Returns:
             The same record as :func:`~gptally.perception.distance.closest_distance`
-            (``robot_velocity`` is None; ``human_velocity`` is set when the avatar has
-            velocities).
+            (``human_velocity`` is set when the avatar has velocities).
 
         Raises:
-            InvalidInputError: no avatar set yet, or ``q`` not finite / wrong shape.
+            InvalidInputError: no avatar set yet, or ``q`` / ``qd`` not finite or of the
+                wrong shape.
         """
         if not self._human_names:
             raise InvalidInputError("avatar", None, "call set_avatar() first")
         qa = np.asarray(q, dtype=np.float64)
         if qa.shape != self._q_shape or not math.isfinite(float(qa @ qa)):
             raise InvalidInputError("q", q, f"expected finite values of shape {self._q_shape}")
+        if qd is not None:
+            qda = np.asarray(qd, dtype=np.float64)
+            if qda.shape != self._q_shape or not math.isfinite(float(qda @ qda)):
+                raise InvalidInputError(
+                    "qd", qd, f"expected finite values of shape {self._q_shape}"
+                )
+            # joint velocities into data.v; computeDistances below only redoes placements
+            pin.forwardKinematics(self.model, self._data, qa, qda)
         index = pin.computeDistances(
             self.model, self._data, self._geometry, self._geometry_data, qa
         )
@@ -226,6 +237,17 @@ class CoalDistance:
             t *= self._human_inv_len2_list[j]
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
             human_velocity = avatar.point_velocity(j, t)
+        robot_velocity = None
+        if qd is not None:
+            # joint twist in the world frame (at the origin), moved to the witness point
+            joint = self._link_joint_ids[i]
+            motion = self._data.oMi[joint].act(self._data.v[joint])
+            vx, vy, vz = motion.linear.tolist()
+            wx, wy, wz = motion.angular.tolist()
+            px, py, pz = robot_point.tolist()
+            robot_velocity = np.array(
+                [vx + wy * pz - wz * py, vy + wz * px - wx * pz, vz + wx * py - wy * px]
+            )
         return ClosestPair(
             signed if signed > 0.0 else 0.0,
             signed,
@@ -237,5 +259,5 @@ class CoalDistance:
             self.link_names[i],
             normal,
             human_velocity,
-            None,
+            robot_velocity,
         )
