@@ -224,8 +224,8 @@ def test_cli_json(capsys):
 
 pair_strategy = st.builds(
     SeparationPair,
-    distance=st.floats(-0.1, 3.0),
-    robot_speed_toward=st.floats(-3.0, 3.0),
+    distance=st.one_of(st.floats(-0.1, 3.0), st.sampled_from([math.inf, -math.inf, math.nan])),
+    robot_speed_toward=st.one_of(st.floats(-3.0, 3.0), st.sampled_from([math.inf, -math.inf])),
     human_speed_toward=st.one_of(st.none(), st.floats(-3.0, 3.0)),
 )
 

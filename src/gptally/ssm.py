@@ -344,9 +344,7 @@ class SpeedGovernor:
             toward = pair.robot_speed_toward
             v_h = pair.human_speed_toward
             if not (math.isfinite(d) and math.isfinite(toward)):
-                if toward > 0.0 or d != d or toward != toward:
-                    return 0.0
-                continue  # moving away at infinite speed is still moving away
+                return 0.0  # as ssm_scale: anything non-finite is a stop
             if toward <= 0.0:
                 continue
             if v_h is None:
