@@ -130,9 +130,7 @@ _SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 _HUMAN = re.compile(
     r"\b(?:human|user|person|people|me|my|i|hands?|arms?|body|head|collaborator|operator|worker|him|her|them)\b"
 )
-_DIST_SUBJECT = re.compile(
-    r"\b(?:distance|objective|goal|target|destination|away|far|close|closer)\b"
-)
+_DIST_SUBJECT = re.compile(r"\b(?:distance|objective|goal|target|destination)\b")
 
 _FILLER_WORDS = (
     "always consistently invariably systematically constantly each every time times at "
@@ -144,7 +142,7 @@ _FILLER_WORDS = (
     "kind sort moment ready table objective goal target destination blocks block cubes "
     "cube boxes box objects object up still remaining left remain remains available stuck "
     "stopped immobilized been being for so now ok okay go going means mean i.e e.g to the "
-    "yourself same under one it them keep instead rather "
+    "yourself same under one it them keep instead rather but "
 )
 _FILLER = frozenset(_FILLER_WORDS.split())
 
@@ -546,9 +544,7 @@ def _parse_segment(segment: str, out: _Assembly) -> None:
         if previous is None or previous.unless is None:
             raise _NotUnderstoodError(clause, "'in which case' without an 'unless' before it")
         decision = _DECISION_OF[back.group(1)[1]]
-        out.rules.append(
-            Rule(decision=decision.label, when=previous.unless, clause=clause)
-        )
+        out.rules.append(Rule(decision=decision.label, when=previous.unless, clause=clause))
         return
     compact = re.sub(r"\s+", " ", masked).strip(" ,:")
     priority = _PRIORITY_RE.match(compact)

@@ -11,12 +11,14 @@ Deciders never raise for a valid context: a model that is down, slow or talking 
 from __future__ import annotations
 
 import abc
+import time
 from dataclasses import dataclass
 
 from gptally.decision.context import DecisionContext
+from gptally.decision.context_rules import decide_by_context
 from gptally.decision.decision import Decision
 
-__all__ = ["NO_ANSWER_FALLBACK", "Decider", "DecisionOutcome"]
+__all__ = ["NO_ANSWER_FALLBACK", "ContextRulesDecider", "Decider", "DecisionOutcome"]
 
 #: What the caller does when a decider gives no answer.
 NO_ANSWER_FALLBACK = Decision.WAIT
@@ -93,9 +95,8 @@ class ContextRulesDecider(Decider):
 
     def decide(self, context: DecisionContext) -> DecisionOutcome:
         """Apply :func:`~gptally.decision.context_rules.decide_by_context`."""
-        from gptally.decision.context_rules import decide_by_context
-
-        return DecisionOutcome(decide_by_context(context), "context", "no-condition")
-
-
-__all__ += ["ContextRulesDecider"]
+        start = time.perf_counter()
+        decision = decide_by_context(context)
+        return DecisionOutcome(
+            decision, "context", "no-condition", latency_s=time.perf_counter() - start
+        )

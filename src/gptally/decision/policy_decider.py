@@ -112,7 +112,7 @@ class PolicyDecider(Decider):
                 self.kind,
                 basis,
                 latency_s=time.perf_counter() - start,
-                uncovered=basis == "no-rules",
+                uncovered=basis != "no-condition",
             )
         verdict = compiled.evaluate(
             context.picking,
