@@ -37,11 +37,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 from gptally.constraints import Checked, Constraints, Fallback, Rule, Stay, safe_point
-from gptally.errors import InvalidInputError
+from gptally.errors import InvalidInputError, ParseError
+from gptally.parsing import parse_choice
 from gptally.workspace import DEFAULT_USER_POSITION, Point
 
 if TYPE_CHECKING:
@@ -82,6 +83,11 @@ class ObjectiveScene:
     user_position: Point = DEFAULT_USER_POSITION
     robot_base: Point = (0.0, 0.0, 0.0)
     stack_position: Point | None = None
+    _listed: tuple[int, ...] = field(init=False, repr=False, compare=False, default=())
+
+    def __post_init__(self) -> None:
+        listed = tuple(i for i, p in enumerate(self.objects) if safe_point(p) is not None)
+        object.__setattr__(self, "_listed", listed)
 
     def listed(self) -> tuple[int, ...]:
         """Indices of the objects Prompt 6 lists: the real (finite) ones, in order.
@@ -90,7 +96,7 @@ class ObjectiveScene:
         is simply ``objects[k - 1]``. A non-finite entry (a perception glitch) is not a
         real object, so it is neither shown to the model nor choosable.
         """
-        return tuple(i for i, p in enumerate(self.objects) if safe_point(p) is not None)
+        return self._listed
 
 
 @dataclass(frozen=True)
@@ -284,9 +290,6 @@ def check_objective_answer(
     the prompt did not list is not a remaining object (Eq. 3.12, stay); an answer that names
     no single integer is no answer (stay). Never raises.
     """
-    from gptally.errors import ParseError
-    from gptally.parsing import parse_choice
-
     if not isinstance(text, str):
         return constraints.object_choice(
             None,

@@ -27,14 +27,15 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from enum import Enum
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gptally._checks import finite_scalar
 from gptally.constraints import Checked, Constraints, GoToParking, safe_point
-from gptally.errors import InvalidInputError, ParameterError
+from gptally.errors import InvalidInputError, ParameterError, ParseError
+from gptally.parsing import parse_point
 from gptally.workspace import DEFAULT_PARKING, Point
 
 if TYPE_CHECKING:
@@ -184,19 +185,32 @@ def virtual_forces(
         InvalidInputError: a point is not three finite numbers.
     """
     p = WithdrawalParams() if params is None else params
-    r = _vec3("robot_point", robot_point)
-    h = _vec3("human_point", human_point)
-    e = _vec3("end_effector", end_effector)
-    g = _vec3("parking", parking)
-    away = r - h
-    d = float(np.linalg.norm(away))
-    n = away / d if d > 1e-9 else np.array([0.0, 0.0, 1.0])
-    to_parking = g - e
-    dist_parking = float(np.linalg.norm(to_parking))
-    unit_p = to_parking / dist_parking if dist_parking > 1e-9 else np.zeros(3)
-    f_human = p.human_force * math.exp(-d / p.force_range) * n
-    f_parking = p.parking_force * unit_p
+    rx, ry, rz = _finite3("robot_point", robot_point)
+    hx, hy, hz = _finite3("human_point", human_point)
+    ex, ey, ez = _finite3("end_effector", end_effector)
+    gx, gy, gz = _finite3("parking", parking)
+    ax, ay, az = rx - hx, ry - hy, rz - hz
+    d = math.sqrt(ax * ax + ay * ay + az * az)
+    n = (ax / d, ay / d, az / d) if d > 1e-9 else (0.0, 0.0, 1.0)
+    px, py, pz = gx - ex, gy - ey, gz - ez
+    dist_parking = math.sqrt(px * px + py * py + pz * pz)
+    a = p.parking_force / dist_parking if dist_parking > 1e-9 else 0.0
+    m = p.human_force * math.exp(-d / p.force_range)
+    f_human = np.array((m * n[0], m * n[1], m * n[2]))
+    f_parking = np.array((a * px, a * py, a * pz))
     return VirtualForces(f_human, f_parking, f_human + f_parking, d)
+
+
+def _finite3(name: str, value: ArrayLike) -> tuple[float, float, float]:
+    """Three finite floats from a point (fast path for tuples and 1-D arrays)."""
+    try:
+        cx, cy, cz = cast("Sequence[float]", value)
+        x, y, z = float(cx), float(cy), float(cz)
+    except (TypeError, ValueError) as error:
+        raise InvalidInputError(name, value, "expected three numbers (x, y, z)") from error
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+        raise InvalidInputError(name, value, "contains NaN or infinite values")
+    return x, y, z
 
 
 def damped_pseudo_inverse(jacobian: ArrayLike, damping: float) -> NDArray[np.float64]:
@@ -408,7 +422,9 @@ class VirtualForceWithdrawal:
         if speed > p.max_speed:
             v_new = v_new * (p.max_speed / speed)
         J = np.asarray(self._jacobian(q_arr), dtype=np.float64)[:3]
-        qdot = damped_pseudo_inverse(J, p.pinv_damping) @ v_new
+        gram = J @ J.T
+        gram[np.diag_indices(3)] += p.pinv_damping * p.pinv_damping
+        qdot = J.T @ np.linalg.solve(gram, v_new)  # J# V' without forming J#
         peak = float(np.max(np.abs(qdot))) if qdot.size else 0.0
         if peak > p.max_joint_speed:
             qdot = qdot * (p.max_joint_speed / peak)
@@ -543,9 +559,6 @@ def modified_withdrawal_intent(
 
 def _parse_point(text: str) -> tuple[Point | None, str]:
     """Parse one ``[x: X, y: Y, z: Z]`` strictly; ``(None, reason)`` is no answer."""
-    from gptally.errors import ParseError
-    from gptally.parsing import parse_point
-
     try:
         parsed = parse_point(text)
     except ParseError as error:
