@@ -1,0 +1,202 @@
+"""Benchmark of one full safety cycle and of the warm-started QP safety filter.
+
+One cycle is what the fast loop does every 2 ms before it commands the arm: forward
+kinematics of the UR5e, its link capsules, the distances of every arm/avatar capsule pair
+(7 x 8), the closest pair with the human part's and the robot point's velocities, the
+Safety Index (Eq. 3.4) and the speed scale (Eq. 3.15).
+
+Two implementations of the distance step are timed side by side:
+
+* ``coal`` (the default fast path, :class:`gptally.perception.CoalDistance`): kinematics,
+  capsule placement and all 56 capsule distances in one pinocchio/coal C++ call.
+* ``numpy``: ``UR5e.capsules(q)`` then the closed-form vectorised numpy evaluation
+  (:func:`gptally.perception.closest_from_capsules`), which works for any arm.
+
+It also times :func:`gptally.perception.all_pairs` (the per-link pairs the QP consumes) and
+``SafetyFilter.filter`` warm-started along a smooth trajectory with those pairs as barriers.
+
+Run: ``python benchmarks/safety_cycle.py [--json] [--cycles N]``.
+Targets (issue 3): cycle median <= 100 us and p99 <= 500 us; QP median <= 60 us.
+The machine is shared: the load average is printed with the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from gptally.perception import (
+    CoalDistance,
+    HumanAvatar,
+    all_pairs_from_capsules,
+    closest_from_capsules,
+)
+from gptally.robot import UR5e
+from gptally.safety_index import safety_index, speed_scale
+
+# A seated user across the table (base frame, metres; the user's left is -y).
+POSE = {
+    "nose": (0.85, 0.0, 0.65),
+    "left_shoulder": (0.9, -0.2, 0.45),
+    "right_shoulder": (0.9, 0.2, 0.45),
+    "left_elbow": (0.75, -0.25, 0.25),
+    "right_elbow": (0.75, 0.25, 0.25),
+    "left_wrist": (0.55, -0.2, 0.12),
+    "right_wrist": (0.55, 0.2, 0.12),
+    "left_hip": (0.95, -0.15, -0.05),
+    "right_hip": (0.95, 0.15, -0.05),
+}
+
+
+def _stats(samples_us: list[float]) -> dict[str, float]:
+    ordered = sorted(samples_us)
+    p99 = ordered[min(len(ordered) - 1, math.ceil(0.99 * len(ordered)) - 1)]
+    return {
+        "median_us": round(statistics.median(ordered), 2),
+        "p99_us": round(p99, 2),
+        "mean_us": round(statistics.fmean(ordered), 2),
+        "max_us": round(ordered[-1], 2),
+    }
+
+
+def _time(step: Callable[[int], Any], cycles: int, warmup: int = 500) -> list[float]:
+    clock = time.perf_counter_ns
+    for k in range(warmup):
+        step(k)
+    out = []
+    for k in range(cycles):
+        t0 = clock()
+        step(k)
+        out.append((clock() - t0) / 1000.0)
+    return out
+
+
+def run(cycles: int, seed: int = 0) -> dict[str, Any]:
+    """Measure everything; returns the JSON-ready result."""
+    rng = np.random.default_rng(seed)
+    arm = UR5e()
+    velocities = {name: rng.normal(scale=0.1, size=3) for name in POSE}
+    avatar = HumanAvatar.from_keypoints(POSE, velocities=velocities)
+    engine = CoalDistance(arm)
+    engine.set_avatar(avatar)
+    # random configurations within the joint limits (elbow +-pi), random joint speeds
+    qs = [rng.uniform(arm.lower, arm.upper) for _ in range(1024)]
+    qds = [rng.uniform(-1.0, 1.0, 6) for _ in range(1024)]
+
+    def coal_cycle(k: int) -> float:
+        pair = engine.closest(qs[k & 1023], qds[k & 1023])
+        si = safety_index(pair.human_point, pair.robot_point, pair.human_velocity,
+                          pair.robot_velocity, gpt_factor=1.0)
+        return float(speed_scale(si))
+
+    def numpy_cycle(k: int) -> float:
+        q, qd = qs[k & 1023], qds[k & 1023]
+        capsules = arm.capsules(q)
+        pair = closest_from_capsules(capsules, avatar, arm=arm, q=q, qd=qd)
+        si = safety_index(pair.human_point, pair.robot_point, pair.human_velocity,
+                          pair.robot_velocity, gpt_factor=1.0)
+        return float(speed_scale(si))
+
+    def all_pairs_step(k: int) -> object:
+        return all_pairs_from_capsules(arm.capsules(qs[k & 1023]), avatar)
+
+    # sanity: both paths give the same distance
+    for k in range(50):
+        a = engine.closest(qs[k])
+        b = closest_from_capsules(arm.capsules(qs[k]), avatar)
+        assert abs(a.signed_distance - b.signed_distance) < 1e-9
+
+    coal = _stats(_time(coal_cycle, cycles))
+    numpy_path = _stats(_time(numpy_cycle, cycles))
+    pairs = _stats(_time(all_pairs_step, max(cycles // 4, 1000)))
+    qp = _qp(arm, avatar, max(cycles // 4, 1000))
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    return {
+        "median_us": coal["median_us"],
+        "p99_us": coal["p99_us"],
+        "cycle": coal,
+        "cycle_numpy": numpy_path,
+        "all_pairs_numpy": pairs,
+        "qp_median_us": None if qp is None else qp["median_us"],
+        "qp": qp,
+        "qp_note": None if qp is not None else "gptally.robot.qp_filter not available",
+        "cycles": cycles,
+        "targets": {"median_us": 100.0, "p99_us": 500.0, "qp_median_us": 60.0},
+        "meets_targets": coal["median_us"] <= 100.0 and coal["p99_us"] <= 500.0,
+        "load_average": [round(x, 2) for x in load],
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
+
+
+def _qp(arm: UR5e, avatar: HumanAvatar, cycles: int) -> dict[str, Any] | None:
+    """Warm-started SafetyFilter.filter along a smooth trajectory, barriers = all_pairs."""
+    try:
+        from gptally.robot.qp_filter import Barrier, SafetyFilter
+    except ImportError:
+        return None
+    qp_filter = SafetyFilter(arm, max_barriers=len(arm.link_names))
+    dt = 0.002
+    home = np.asarray(arm.home)
+    steps = []
+    for k in range(cycles + 500):
+        t = k * dt
+        q = home + 0.4 * np.sin(np.array([0.7, 0.9, 1.1, 1.3, 1.5, 1.7]) * t)
+        # reference towards the user (+x) and down: the barriers become active near them
+        dq_ref = 0.8 * np.cos(np.array([0.5, 0.8, 1.2, 0.9, 1.4, 0.6]) * t)
+        pairs = all_pairs_from_capsules(arm.capsules(q), avatar)
+        barriers = [
+            Barrier(p.robot_capsule, p.robot_point, -p.normal, p.signed_distance) for p in pairs
+        ]
+        steps.append((q, dq_ref, barriers))
+    statuses: dict[str, int] = {}
+
+    def step(k: int) -> None:
+        q, dq_ref, barriers = steps[k]
+        result = qp_filter.filter(q, dq_ref, barriers)
+        statuses[result.status] = statuses.get(result.status, 0) + 1
+
+    for k in range(500):  # warm-up along the start of the trajectory, not timed
+        step(k)
+    statuses.clear()
+    samples = _time(lambda k: step(k + 500), cycles, warmup=0)
+    out: dict[str, Any] = dict(_stats(samples))
+    out["statuses"] = statuses
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--cycles", type=int, default=20000, help="timed cycles")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    result = run(args.cycles, args.seed)
+    if args.json:
+        print(json.dumps(result))
+        return
+    print(f"safety cycle, {result['cycles']} random configurations "
+          f"(load average {result['load_average']}, {result['cpu_count']} CPUs)")
+    for name, key in (("full cycle, coal path", "cycle"), ("full cycle, numpy path", "cycle_numpy"),
+                      ("all_pairs (numpy, with capsules)", "all_pairs_numpy"), ("QP filter", "qp")):
+        stats = result[key]
+        if stats is None:
+            print(f"  {name:34s} not available")
+            continue
+        print(f"  {name:34s} median {stats['median_us']:8.1f} us   p99 {stats['p99_us']:8.1f} us")
+    print(f"  targets: cycle median <= 100 us, p99 <= 500 us, QP median <= 60 us; "
+          f"cycle meets targets: {result['meets_targets']}")
+
+
+if __name__ == "__main__":
+    main()
