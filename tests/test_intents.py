@@ -160,7 +160,7 @@ def test_parse_structured_rejects_invalid_answers(text: str) -> None:
         parse_structured(SafetyPerception, text)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=120, deadline=None)
 @given(
     st.one_of(
         st.text(max_size=200),

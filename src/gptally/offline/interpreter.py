@@ -137,6 +137,7 @@ _MAX_REQUESTS = tuple(
         r"\b(?:max|maximum|maximal|full|highest|total|most) (?:safety|protection|caution)\b",
         r"\bas (?:safe|slow|careful|cautious) as (?:possible|you can)\b",
         r"\b(?:freeze|halt)\b",
+        r"^\W*(?:please )?stop(?: it| now| right now| moving| please)?\W*$",
     )
 )
 _MIN_REQUESTS = tuple(
@@ -333,6 +334,16 @@ _NOT_DIRECTIONS = (
     ("calm", "down"),
     ("back", "off"),
     ("right", "thing"),
+    ("speed", "up"),
+    ("hurry", "up"),
+    ("give", "up"),
+    ("broke", "up"),
+    ("break", "up"),
+    ("shut", "up"),
+    ("fed", "up"),
+    ("messed", "up"),
+    ("turn", "down"),
+    ("let", "down"),
 )
 _LEFT_OVER = frozenset({"nothing", "none", "any", "some", "are", "is", "still", "ones", "one"})
 _REFERENCES = {

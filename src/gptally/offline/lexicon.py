@@ -109,6 +109,9 @@ FEAR: dict[str, float] = {
     "hate": 0.3,
     "dislike": 0.2,
     "creepy": 0.3,
+    "creeps": 0.3,
+    "freaks me out": 0.4,
+    "freaked out": 0.4,
     "jumpy": 0.3,
     "on edge": 0.3,
 }
@@ -145,6 +148,16 @@ STATE_OF_MIND: dict[str, float] = {
     "not well": 0.25,
     "not feeling well": 0.25,
     "pregnant": 0.3,
+    "broke up": 0.25,
+    "not in the mood": 0.15,
+    "beer": 0.3,
+    "beers": 0.3,
+    "alcohol": 0.35,
+    "drinking": 0.3,
+    "hungover": 0.3,
+    "medication": 0.25,
+    "sleep deprived": 0.3,
+    "no sleep": 0.25,
 }
 
 #: Requests about the robot's behaviour.
@@ -237,7 +250,9 @@ INTENSIFIERS: dict[str, float] = {
 }
 
 #: Words that negate the cue after them (within a short window of the same clause).
-NEGATORS: frozenset[str] = frozenset({"not", "never", "no", "hardly", "barely", "nor"})
+NEGATORS: frozenset[str] = frozenset(
+    {"not", "never", "no", "hardly", "barely", "nor", "without", "stop", "quit"}
+)
 
 #: Words skipped between a negator and its cue ("not at all confident", "do not feel safe").
 NEGATION_FILLERS: frozenset[str] = frozenset(
