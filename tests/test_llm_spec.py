@@ -22,11 +22,13 @@ from gptally.llm import (
     LlamaCppLLM,
     OpenAICompatibleLLM,
     ReplayLLM,
+    ScriptedLLM,
     StructuredOutput,
     add_llm_arguments,
     bundled_transcripts,
     llm_from_args,
     llm_from_spec,
+    register_llm_spec,
     request_fingerprint,
 )
 
@@ -88,7 +90,7 @@ def test_unknown_or_incomplete_specs_are_one_line_config_errors(spec: str) -> No
     with pytest.raises(ConfigError) as info:
         llm_from_spec(spec)
     assert "\n" not in str(info.value)
-    assert "offline, openai:MODEL, replay:FILE or local:PATH" in str(info.value)
+    assert "expected offline, openai:MODEL, replay:FILE or local:PATH" in str(info.value)
 
 
 @settings(max_examples=100, deadline=None)
@@ -114,6 +116,29 @@ def test_cli_flags_are_shared(llm_server: LoopbackServer) -> None:
     assert isinstance(llm, OpenAICompatibleLLM) and llm.base_url == llm_server.url
     llm.close()
     assert "--llm SPEC" in parser.format_help()
+
+
+def test_registered_kinds_extend_the_specs(monkeypatch: pytest.MonkeyPatch) -> None:
+    from gptally.llm import spec as spec_module
+
+    monkeypatch.setattr(spec_module, "_REGISTRY", dict(spec_module._REGISTRY))
+    seen: dict[str, Any] = {}
+
+    def factory(
+        target: str, *, base_url: str | None, api_key: str | None, timeout_s: float | None
+    ) -> LLM:
+        seen.update(target=target, base_url=base_url, timeout_s=timeout_s)
+        return ScriptedLLM(["[1]"])
+
+    register_llm_spec("mycloud", factory)
+    llm = llm_from_spec("mycloud:big-model", base_url="http://x/v1", timeout_s=3.0)
+    assert isinstance(llm, ScriptedLLM)
+    assert seen == {"target": "big-model", "base_url": "http://x/v1", "timeout_s": 3.0}
+    with pytest.raises(ConfigError, match=r"local:PATH or mycloud:\.\.\."):
+        llm_from_spec("nope:x")
+    for bad in ("", "offline", "a:b", "has space"):
+        with pytest.raises(ConfigError):
+            register_llm_spec(bad, factory)
 
 
 # -- the optional local backend -----------------------------------------------------------------

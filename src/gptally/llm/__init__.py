@@ -33,10 +33,12 @@ from gptally.llm.replay import (
 )
 from gptally.llm.spec import (
     OFFLINE,
+    SpecFactory,
     add_llm_arguments,
     bundled_transcripts,
     llm_from_args,
     llm_from_spec,
+    register_llm_spec,
 )
 from gptally.llm.testing import FunctionLLM, ScriptedCall, ScriptedLLM, ScriptExhaustedError
 from gptally.llm.transcriber import (
@@ -72,6 +74,7 @@ __all__ = [
     "ScriptExhaustedError",
     "ScriptedCall",
     "ScriptedLLM",
+    "SpecFactory",
     "SpeechConnectionError",
     "SpeechError",
     "SpeechResponseError",
@@ -84,6 +87,7 @@ __all__ = [
     "llm_from_spec",
     "parse_chat_completion",
     "prepare_audio",
+    "register_llm_spec",
     "request_fingerprint",
     "request_record",
     "resolve_api_key",

@@ -13,7 +13,8 @@ SPEC                     backend
 =======================  ==================================================================
 
 Every command that talks to a model shares :func:`add_llm_arguments` and
-:func:`llm_from_args`, so the flags mean the same everywhere.
+:func:`llm_from_args`, so the flags mean the same everywhere. Further kinds (your own
+backend) are added with :func:`register_llm_spec`.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 from importlib import resources
 from pathlib import Path
+from typing import Protocol
 
 from gptally.errors import ConfigError
 from gptally.llm.base import LLM
@@ -28,16 +30,50 @@ from gptally.llm.replay import ReplayLLM
 
 __all__ = [
     "OFFLINE",
+    "SpecFactory",
     "add_llm_arguments",
     "bundled_transcripts",
     "llm_from_args",
     "llm_from_spec",
+    "register_llm_spec",
 ]
 
 OFFLINE = "offline"
 """The spec of the offline interpreter (the default)."""
 
-_USAGE = "expected offline, openai:MODEL, replay:FILE or local:PATH"
+_BUILTIN_USAGE = "offline, openai:MODEL, replay:FILE or local:PATH"
+
+
+class SpecFactory(Protocol):
+    """Builds a backend from the text after ``KIND:`` and the shared options."""
+
+    def __call__(
+        self, target: str, *, base_url: str | None, api_key: str | None, timeout_s: float | None
+    ) -> LLM: ...
+
+
+_REGISTRY: dict[str, SpecFactory] = {}
+
+
+def register_llm_spec(kind: str, factory: SpecFactory) -> None:
+    """Make ``--llm KIND:TARGET`` build a backend with ``factory`` (overrides a kind).
+
+    Args:
+        kind: the prefix, letters, digits, ``-`` or ``_`` (e.g. ``"mycloud"``).
+        factory: ``factory(target, *, base_url, api_key, timeout_s) -> LLM``.
+
+    Raises:
+        ConfigError: an invalid kind (empty, ``offline``, or containing ``:``).
+    """
+    if not kind or kind == OFFLINE or not kind.replace("-", "").replace("_", "").isalnum():
+        raise ConfigError(f"invalid --llm kind {kind!r}")
+    _REGISTRY[kind] = factory
+
+
+def _usage() -> str:
+    kinds = ["offline", "openai:MODEL", "replay:FILE", "local:PATH"]
+    kinds += [f"{k}:..." for k in sorted(_REGISTRY) if k not in ("openai", "replay", "local")]
+    return "expected " + ", ".join(kinds[:-1]) + " or " + kinds[-1]
 
 
 def bundled_transcripts() -> list[str]:
@@ -95,25 +131,44 @@ def llm_from_spec(
         return None
     kind, sep, target = text.partition(":")
     target = target.strip()
-    if not sep or kind not in ("openai", "replay", "local"):
-        raise ConfigError(f"unknown --llm spec {spec!r}: {_USAGE}")
+    factory = _REGISTRY.get(kind)
+    if not sep or factory is None:
+        raise ConfigError(f"unknown --llm spec {spec!r}: {_usage()}")
     if not target:
-        raise ConfigError(
-            f"--llm {spec!r} names no {'MODEL' if kind == 'openai' else kind}: {_USAGE}"
-        )
-    if kind == "openai":
-        from gptally.llm.openai import OpenAICompatibleLLM
+        what = "MODEL" if kind == "openai" else "FILE" if kind == "replay" else "target"
+        raise ConfigError(f"--llm {spec!r} names no {what}: {_usage()}")
+    return factory(target, base_url=base_url, api_key=api_key, timeout_s=timeout_s)
 
-        if timeout_s is None:
-            return OpenAICompatibleLLM(model=target, base_url=base_url, api_key=api_key)
-        return OpenAICompatibleLLM(
-            model=target, base_url=base_url, api_key=api_key, timeout_s=timeout_s
-        )
-    if kind == "replay":
-        return _replay(target)
+
+def _openai(
+    target: str, *, base_url: str | None, api_key: str | None, timeout_s: float | None
+) -> LLM:
+    from gptally.llm.openai import OpenAICompatibleLLM
+
+    if timeout_s is None:
+        return OpenAICompatibleLLM(model=target, base_url=base_url, api_key=api_key)
+    return OpenAICompatibleLLM(
+        model=target, base_url=base_url, api_key=api_key, timeout_s=timeout_s
+    )
+
+
+def _replay_spec(
+    target: str, *, base_url: str | None, api_key: str | None, timeout_s: float | None
+) -> LLM:
+    return _replay(target)
+
+
+def _local(
+    target: str, *, base_url: str | None, api_key: str | None, timeout_s: float | None
+) -> LLM:
     from gptally.llm.local import LlamaCppLLM
 
     return LlamaCppLLM(target)
+
+
+register_llm_spec("openai", _openai)
+register_llm_spec("replay", _replay_spec)
+register_llm_spec("local", _local)
 
 
 def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
@@ -122,7 +177,7 @@ def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
         "--llm",
         metavar="SPEC",
         default=OFFLINE,
-        help=f"language backend: {_USAGE} (default: %(default)s)",
+        help=f"language backend: {_BUILTIN_USAGE} (default: %(default)s)",
     )
     parser.add_argument(
         "--base-url",
