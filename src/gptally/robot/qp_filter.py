@@ -93,6 +93,8 @@ _QPSOLVERS_EXTRAS: Final = {
 _OSQP_SOLVED: Final = 1
 _OSQP_SOLVED_INACCURATE: Final = 2
 _OSQP_PRIMAL_INFEASIBLE: Final = (3, 4)
+_OSQP_MAX_ITER: Final = 7
+_OSQP_TIME_LIMIT: Final = 8
 
 
 class QPBackendNotInstalledError(BackendNotInstalledError):
@@ -164,9 +166,11 @@ class FilterResult:
     Attributes:
         dq: the joint velocity to command, shape ``(n,)`` [rad/s]; zeros when not found.
         found: True when ``dq`` satisfies every constraint (reference passed or solved).
-        status: ``"passthrough"`` (reference already safe, returned unchanged),
-            ``"solved"``, ``"infeasible"``, ``"solver_failed"``, ``"invalid_input"``,
-            ``"constraint_violation"`` (a solver answer failed the check) or ``"error"``.
+        status: found: ``"passthrough"`` (reference already safe, returned unchanged),
+            ``"solved"``, ``"scaled"`` (an inaccurate solver answer, scaled down until it
+            meets every barrier); not found: ``"infeasible"``, ``"solver_failed"``,
+            ``"invalid_input"``, ``"constraint_violation"`` (a solver answer failed the
+            check and could not be scaled) or ``"error"``.
         solve_time: wall time of the whole call [s].
         active: names of the constraints at their bound, e.g. ``"velocity:elbow_joint"``,
             ``"position:wrist_1_joint"``, ``"barrier[0]:gripper"``.
@@ -196,7 +200,8 @@ class SafetyFilter:
         d_min: minimum separation [m] (default :data:`DEFAULT_D_MIN`).
         max_barriers: barrier rows built into the problem, >= 0; beyond that the
             closest pairs are kept.
-        solver: ``"osqp"`` (warm-started fast path) or any installed qpsolvers backend.
+        solver: ``"osqp"`` (warm-started fast path), or the name of any installed
+            qpsolvers backend (``"qpsolvers:osqp"`` runs OSQP through qpsolvers too).
         margin: the solver is asked for barrier rates ``margin`` above the bound so that
             its tolerance cannot eat into the bound [m/s], >= 0.
         eps: OSQP absolute and relative tolerance (polishing then makes the active
@@ -220,9 +225,9 @@ class SafetyFilter:
         d_min: float = DEFAULT_D_MIN,
         max_barriers: int = 8,
         solver: str = "osqp",
-        margin: float = 1e-5,
+        margin: float = 1e-4,
         eps: float = 1e-5,
-        max_iter: int = 200,
+        max_iter: int = 1000,
         check_every: int = 5,
         fast_path: bool = True,
     ) -> None:
@@ -255,7 +260,9 @@ class SafetyFilter:
         self._fast_rows = getattr(self.model, "_projected_rows", None)
         self._qpsolvers_name: str | None = None
         self._osqp: Any = None
-        if solver == "osqp":
+        if solver.startswith("qpsolvers:"):
+            self._qpsolvers_name = _check_qpsolvers_backend(solver.split(":", 1)[1])
+        elif solver == "osqp":
             self._setup_osqp(_positive("eps", eps), int(max_iter), int(check_every), fast_path)
         else:
             self._qpsolvers_name = _check_qpsolvers_backend(solver)
@@ -438,19 +445,27 @@ class SafetyFilter:
         # enforce the box exactly, then check the barriers on what will be commanded
         np.clip(x, box_low, box_high, out=x)
         rates = rows @ x
+        result_status = "solved"
         if count and not (rates >= bounds).all():
-            violation = float(np.max(bounds - rates))
-            if violation > 1e-9 * (1.0 + float(np.max(np.abs(bounds)))):
+            # An inaccurate answer: keep its direction, scaled to the largest t in [0, 1]
+            # with t * rates >= bounds (the box holds 0, so t * x stays in the box).
+            t = _largest_safe_scale(rates, bounds)
+            if t is None:
+                violation = float(np.max(bounds - rates))
                 return self._stop(
                     start,
                     "constraint_violation",
-                    f"solver answer misses a barrier by {violation:.3g} m/s",
+                    f"solver answer ({status}) misses a barrier by {violation:.3g} m/s "
+                    "and no scaling of it is safe",
                     dropped,
                 )
+            x *= t
+            rates *= t
+            result_status = "scaled"
         return FilterResult(
             dq=x,
             found=True,
-            status="solved",
+            status=result_status,
             solve_time=time.perf_counter() - start,
             active=self._active(x, box_low, box_high, rates, bounds, links),
             iterations=iterations,
@@ -500,10 +515,11 @@ class SafetyFilter:
             solution = result.x
         status = int(info.status_val)
         iterations = int(info.iter)
-        if status in (_OSQP_SOLVED, _OSQP_SOLVED_INACCURATE):
+        if status in (_OSQP_SOLVED, _OSQP_SOLVED_INACCURATE, _OSQP_MAX_ITER, _OSQP_TIME_LIMIT):
+            # an unconverged iterate is still checked (and scaled if need be) by _filter
             x = np.array(solution, dtype=np.float64)
             if math.isfinite(float(x @ x)):
-                return x, "solved", "", iterations
+                return x, "solved" if status == _OSQP_SOLVED else str(info.status), "", iterations
             reason = "OSQP returned a non-finite solution"
             outcome = "solver_failed"
         elif status in _OSQP_PRIMAL_INFEASIBLE:
@@ -579,6 +595,19 @@ def _positive(name: str, value: float) -> float:
     if number <= 0.0:
         raise InvalidInputError(name, value, "must be > 0")
     return number
+
+
+def _largest_safe_scale(rates: NDArray[np.float64], bounds: NDArray[np.float64]) -> float | None:
+    """Largest t in [0, 1] with t * rates >= bounds, or None when there is none."""
+    high, low = 1.0, 0.0
+    for rate, bound in zip(rates.tolist(), bounds.tolist(), strict=True):
+        if rate > 0.0:
+            low = max(low, bound / rate)
+        elif rate < 0.0:
+            high = min(high, bound / rate)
+        elif bound > 0.0:
+            return None
+    return high if low <= high else None
 
 
 def _check_qpsolvers_backend(name: str) -> str:

@@ -72,7 +72,7 @@ class SimulatedArm:
         q0: ArrayLike | None = None,
         rate: float = DEFAULT_RATE,
         nominal_speed: float = DEFAULT_NOMINAL_SPEED,
-        damping: float = 0.02,
+        damping: float = 0.01,
         position_gain: float = 20.0,
         orientation_gain: float = 5.0,
         max_angular_speed: float = 1.0,
@@ -93,6 +93,7 @@ class SimulatedArm:
         self._damping_matrix = (self.damping**2) * np.eye(6)
         self._q = np.zeros(6)
         self._dq = np.zeros(6)
+        self._tcp_velocity = np.zeros(3)
         self._time = 0.0
         self._mode: _Mode = "idle"
         self._scale = 1.0
@@ -128,6 +129,7 @@ class SimulatedArm:
         self.model.check_joint_state(array)
         self._q = array
         self._dq = np.zeros(6)
+        self._tcp_velocity = np.zeros(3)
         self._time = finite_scalar("time", time)
         self._mode = "idle"
 
@@ -168,13 +170,16 @@ class SimulatedArm:
         return JointState(q=self._q.copy(), dq=self._dq.copy(), stamp=self._time)
 
     def end_effector_state(self) -> EndEffectorState:
-        """TCP pose and linear velocity (``J(q) dq`` of the last step) in the base frame."""
+        """TCP pose, and the TCP velocity of the last step, in the base frame.
+
+        The velocity is ``J(q_k) dq_k`` of the last step ``k``: the one the speed caps
+        were enforced on (``J`` at the new configuration differs to second order).
+        """
         pose = self.model.tcp_pose(self._q)
-        velocity = self.model.tcp_jacobian(self._q)[:3] @ self._dq
         return EndEffectorState(
             position=pose[:3, 3].copy(),
             rotation=pose[:3, :3].copy(),
-            linear_velocity=velocity,
+            linear_velocity=self._tcp_velocity.copy(),
             stamp=self._time,
         )
 
@@ -225,6 +230,7 @@ class SimulatedArm:
         """Stop now (zero velocity) and hold position until the next command."""
         self._mode = "idle"
         self._dq = np.zeros(6)
+        self._tcp_velocity = np.zeros(3)
 
     def _enter_cartesian(self) -> None:
         if self._mode not in ("cartesian", "target"):
@@ -239,6 +245,10 @@ class SimulatedArm:
         """
         period = self.dt if dt is None else self._positive("dt", dt)
         dq = self._velocity_command(period)
+        if dq.any():
+            self._tcp_velocity = self.model.tcp_jacobian(self._q)[:3] @ dq
+        else:
+            self._tcp_velocity = np.zeros(3)
         q = self._q + dq * period
         np.clip(q, self._lower, self._upper, out=q)  # only rounding can reach this
         self._q = q

@@ -1,0 +1,266 @@
+"""Tests of the QP safety filter: passthrough, barriers, limits, infeasibility, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import qpsolvers
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from gptally.errors import BackendNotInstalledError, InvalidInputError
+from gptally.robot import JOINT_NAMES, LINK_NAMES, Barrier, FilterResult, SafetyFilter, UR5e
+from gptally.robot.qp_filter import QPBackendNotInstalledError
+
+MODEL = UR5e()
+FILTER = SafetyFilter(MODEL)
+SLOW_PATH = SafetyFilter(MODEL, fast_path=False)
+# the generic path: one qpsolvers.solve_problem call per cycle (with OSQP here)
+GENERIC = SafetyFilter(MODEL, solver="qpsolvers:osqp")
+VMAX = np.asarray(MODEL.velocity_limit)
+DT = FILTER.dt
+TOL = 1e-9
+
+joints = arrays(np.float64, 6, elements=st.floats(-3.0, 3.0))
+velocities = arrays(np.float64, 6, elements=st.floats(-4.0, 4.0))
+unit = (
+    arrays(np.float64, 3, elements=st.floats(-1.0, 1.0))
+    .filter(lambda v: float(np.linalg.norm(v)) > 0.1)
+    .map(lambda v: v / np.linalg.norm(v))
+)
+
+
+@st.composite
+def barriers(draw: st.DrawFn, q: np.ndarray, max_size: int = 5) -> list[Barrier]:
+    """Pairs whose robot point lies on the capsule axis of its link."""
+    caps = MODEL.capsules(q)
+    result = []
+    for _ in range(draw(st.integers(0, max_size))):
+        link = draw(st.integers(0, len(LINK_NAMES) - 1))
+        t = draw(st.floats(0.0, 1.0))
+        point = caps.a[link] + t * (caps.b[link] - caps.a[link])
+        result.append(Barrier(link, point, draw(unit), draw(st.floats(-0.05, 1.0))))
+    return result
+
+
+def _check_constraints(
+    q: np.ndarray, result: FilterResult, pairs: list[Barrier], flt: SafetyFilter
+) -> None:
+    dq = result.dq
+    assert np.all(np.abs(dq) <= VMAX + TOL)
+    # position limits over one step (a joint outside its range may not go further out)
+    nxt = q + dq * flt.dt
+    assert np.all((nxt <= MODEL.upper + 1e-12) | (dq <= TOL))
+    assert np.all((nxt >= MODEL.lower - 1e-12) | (dq >= -TOL))
+    for pair in pairs:
+        rate = pair.normal @ MODEL.point_jacobian(q, pair.link_index, pair.robot_point) @ dq
+        assert rate >= -flt.gamma * (pair.distance - flt.d_min) - 1e-7
+
+
+def test_feasible_reference_passes_unchanged() -> None:
+    q = MODEL.home
+    ref = np.array([0.3, -0.2, 0.4, 0.1, 0.2, 0.1])
+    far = Barrier(6, MODEL.tcp_position(q), np.array([0.0, 0.0, 1.0]), 0.8)
+    result = FILTER.filter(q, ref, [far])
+    assert result.found and result.status == "passthrough"
+    np.testing.assert_array_equal(result.dq, ref)
+    assert result.active == () and result.reason == ""
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data(), joints, velocities)
+def test_barriers_and_limits_hold_for_random_states(
+    data: st.DataObject, q: np.ndarray, ref: np.ndarray
+) -> None:
+    pairs = data.draw(barriers(q))
+    for flt in (FILTER, SLOW_PATH, GENERIC):
+        result = flt.filter(q, ref, pairs)
+        if result.found:
+            _check_constraints(q, result, pairs, flt)
+            if result.status == "passthrough":
+                np.testing.assert_array_equal(result.dq, ref)
+        else:
+            np.testing.assert_array_equal(result.dq, np.zeros(6))
+            assert result.reason
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.data(), joints, velocities)
+def test_the_solution_is_the_closest_safe_velocity(
+    data: st.DataObject, q: np.ndarray, ref: np.ndarray
+) -> None:
+    """Compare with an independent QP solve (qpsolvers, dense)."""
+    pairs = data.draw(barriers(q, max_size=3))
+    result = FILTER.filter(q, ref, pairs)
+    low = np.maximum(-VMAX, np.minimum((MODEL.lower - q) / DT, 0.0))
+    high = np.minimum(VMAX, np.maximum((MODEL.upper - q) / DT, 0.0))
+    if pairs:
+        rows = np.array(
+            [p.normal @ MODEL.point_jacobian(q, p.link_index, p.robot_point) for p in pairs]
+        )
+        bounds = np.array([-FILTER.gamma * (p.distance - FILTER.d_min) for p in pairs])
+        bounds += FILTER.margin  # the filter asks for this much to spare
+        G, h = -rows, -bounds
+    else:
+        G = h = None
+    reference = qpsolvers.solve_qp(
+        np.eye(6),
+        -ref,
+        G,
+        h,
+        lb=low,
+        ub=high,
+        solver="osqp",
+        eps_abs=1e-9,
+        eps_rel=1e-9,
+        polishing=True,
+        max_iter=100000,
+    )
+    if reference is None or not result.found:
+        return  # infeasibility is covered elsewhere
+    assert np.linalg.norm(result.dq - ref) <= np.linalg.norm(reference - ref) + 1e-4
+
+
+def test_barrier_slows_an_approach() -> None:
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    down = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.5])
+    hand_below = Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1)  # hand 0.1 m below the TCP
+    result = FILTER.filter(q, down, [hand_below])
+    assert result.found and result.status == "solved"
+    rate = np.array([0, 0, 1.0]) @ MODEL.point_jacobian(q, 6, tcp) @ result.dq
+    bound = -FILTER.gamma * (0.1 - FILTER.d_min)
+    assert rate == pytest.approx(bound, abs=1e-4) and rate >= bound - TOL
+    assert result.active == ("barrier[0]:gripper",)
+    assert result.iterations > 0 and result.solve_time > 0.0
+
+
+def test_too_close_means_moving_away() -> None:
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    overlap = Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), -0.02)
+    result = FILTER.filter(q, np.zeros(6), [overlap])
+    assert result.found
+    rate = np.array([0, 0, 1.0]) @ MODEL.point_jacobian(q, 6, tcp) @ result.dq
+    assert rate >= FILTER.gamma * (0.02 + FILTER.d_min) - TOL > 0.0
+
+
+def test_velocity_limits_clip_a_fast_reference() -> None:
+    ref = np.array([5.0, -5.0, 0.1, 0.0, 0.0, 4.0])
+    result = FILTER.filter(MODEL.home, ref, [])
+    assert result.found and result.status == "solved"
+    np.testing.assert_allclose(result.dq, np.clip(ref, -VMAX, VMAX), atol=1e-6)
+    assert f"velocity:{JOINT_NAMES[0]}" in result.active
+    assert f"velocity:{JOINT_NAMES[5]}" in result.active
+
+
+def test_position_limits_over_one_step() -> None:
+    q = np.array(MODEL.home)
+    q[2] = math.pi - 0.001  # elbow 1 mrad below its limit
+    result = FILTER.filter(q, np.array([0, 0, 2.0, 0, 0, 0]), [])
+    assert result.found
+    assert result.dq[2] == pytest.approx(0.001 / DT, abs=1e-6)
+    assert q[2] + result.dq[2] * DT <= math.pi + 1e-12
+    assert f"position:{JOINT_NAMES[2]}" in result.active
+
+
+def test_a_joint_outside_its_range_is_not_pushed_further() -> None:
+    q = np.array(MODEL.home)
+    q[2] = math.pi + 0.05
+    result = FILTER.filter(q, np.array([0, 0, 1.0, 0, 0, 0]), [])
+    assert result.found and result.dq[2] == pytest.approx(0.0, abs=1e-9)
+    back = FILTER.filter(q, np.array([0, 0, -1.0, 0, 0, 0]), [])
+    assert back.status == "passthrough" and back.dq[2] == -1.0
+
+
+def test_infeasible_means_stop_with_a_reason() -> None:
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    # the hand is deep inside d_min on both sides of the gripper: no way out
+    pairs = [
+        Barrier(6, tcp, np.array([1.0, 0.0, 0.0]), -0.5),
+        Barrier(6, tcp, np.array([-1.0, 0.0, 0.0]), -0.5),
+    ]
+    result = FILTER.filter(q, np.ones(6), pairs)
+    assert not result.found and result.status == "infeasible"
+    np.testing.assert_array_equal(result.dq, np.zeros(6))
+    assert "gripper" in result.reason and "barrier" in result.reason
+    # and the next, feasible cycle works again
+    ok = FILTER.filter(q, np.full(6, 5.0), [])
+    assert ok.found and ok.status == "solved"
+
+
+@pytest.mark.parametrize(
+    ("q", "ref", "pairs"),
+    [
+        (np.full(6, math.nan), np.zeros(6), []),
+        (np.zeros(6), np.array([0, math.inf, 0, 0, 0, 0]), []),
+        (np.zeros(5), np.zeros(6), []),
+        (np.zeros(6), np.zeros(6), [Barrier(2, np.zeros(3), np.zeros(3), 0.3)]),
+        (np.zeros(6), np.zeros(6), [Barrier(2, np.zeros(3), np.ones(3), math.nan)]),
+        (np.zeros(6), np.zeros(6), [Barrier(2, np.array([0, math.inf, 0]), np.ones(3), 0.3)]),
+        (np.zeros(6), np.zeros(6), [Barrier(9, np.zeros(3), np.ones(3), 0.3)]),
+        (np.zeros(6), np.zeros(6), [Barrier(2, np.zeros(2), np.ones(3), 0.3)]),
+        (np.zeros(6), np.zeros(6), [None]),
+    ],
+)
+def test_bad_input_stops_without_raising(q: object, ref: object, pairs: list[Barrier]) -> None:
+    result = FILTER.filter(q, ref, pairs)  # type: ignore[arg-type]
+    assert not result.found
+    assert result.status in ("invalid_input", "error")
+    np.testing.assert_array_equal(result.dq, np.zeros(6))
+    assert result.reason
+
+
+def test_more_barriers_than_rows_keeps_the_closest() -> None:
+    flt = SafetyFilter(MODEL, max_barriers=2)
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    down = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.5])
+    pairs = [Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), d) for d in (0.9, 0.1, 0.8, 0.5)]
+    result = flt.filter(q, down, pairs)
+    assert result.found and result.dropped == 2
+    _check_constraints(q, result, [pairs[1]], flt)
+
+
+def test_warm_start_does_not_change_answers() -> None:
+    fresh_each_time = []
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    rng = np.random.default_rng(3)
+    refs = rng.uniform(-2, 2, (20, 6))
+    warm = SafetyFilter(MODEL)
+    for ref in refs:
+        pair = [Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1)]
+        fresh_each_time.append(SafetyFilter(MODEL).filter(q, ref, pair).dq)
+        np.testing.assert_allclose(warm.filter(q, ref, pair).dq, fresh_each_time[-1], atol=1e-4)
+
+
+def test_other_backends_by_name() -> None:
+    missing = next(
+        (
+            name
+            for name in ("quadprog", "proxqp", "clarabel", "daqp", "piqp")
+            if name not in qpsolvers.available_solvers
+        ),
+        None,
+    )
+    if missing is not None:
+        with pytest.raises(BackendNotInstalledError) as info:
+            SafetyFilter(MODEL, solver=missing)
+        assert isinstance(info.value, QPBackendNotInstalledError)
+        assert f"qpsolvers[{missing}]" in str(info.value)
+    with pytest.raises(InvalidInputError):
+        SafetyFilter(MODEL, solver="no-such-solver")
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"dt": 0.0}, {"gamma": -1.0}, {"max_barriers": -1}, {"d_min": math.nan}, {"margin": -1.0}],
+)
+def test_bad_filter_arguments_raise(kwargs: dict[str, float]) -> None:
+    with pytest.raises(InvalidInputError):
+        SafetyFilter(MODEL, **kwargs)  # type: ignore[arg-type]
