@@ -109,6 +109,26 @@ def test_units_and_comparisons() -> None:
     assert empty.policy.rules[0].when.blocks_left_max == 0
 
 
+def test_more_paraphrase_forms() -> None:
+    staged = compile_condition("Wait for 5 seconds, then withdraw.").policy
+    assert [(r.decision, r.when.time_max_s, r.when.time_min_s) for r in staged.rules] == [
+        ("wait", 5.0, None),
+        ("withdraw", None, 5.0),
+    ]
+    more = compile_condition("Change objective when there are 3 or more blocks left.").policy
+    assert more.rules[0].when.blocks_left_min == 3 and more.rules[0].when.blocks_left_max is None
+    some = compile_condition("If other blocks are available, change objective; else wait.")
+    assert some.policy.rules[0].when.blocks_left_min == 1 and some.policy.default == "wait"
+
+
+def test_everything_forbidden_is_said_and_waits() -> None:
+    text = "Never wait. Never withdraw. Never change objective."
+    result = compile_condition(text)
+    forbidden = [f for f in result.findings if f.kind == "forbidden"]
+    assert forbidden and "forbade every decision" in forbidden[0].message
+    assert all(d is W for d in _labels_of(text))
+
+
 def test_time_rule_changes_the_decision_after_5_s() -> None:
     decider = PolicyDecider()
     text = "Wait. But withdraw when you have been stuck for more than 5 s."

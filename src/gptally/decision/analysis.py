@@ -144,6 +144,10 @@ def _grid(policy: Policy) -> _Grid:
     return _Grid(distance, blocks, time)
 
 
+def _when(region: str) -> str:
+    return region if region == "in every situation" else f"when {region}"
+
+
 def _quote(clause: str) -> str:
     return f"\u201c{clause.strip()}\u201d" if clause.strip() else "(an unnamed rule)"
 
@@ -153,7 +157,7 @@ def check_policy(policy: Policy) -> tuple[Finding, ...]:
 
     Raises nothing for any valid :class:`Policy`.
     """
-    if not policy.rules and policy.default is None:
+    if policy.is_empty:
         return ()  # nothing to check; the caller reports "not understood" / "no condition"
     compiled = CompiledPolicy(policy)
     grid = _grid(policy)
@@ -173,6 +177,8 @@ def check_policy(policy: Policy) -> tuple[Finding, ...]:
             groups.setdefault(("forbidden", key_rules, verdict.decision), []).append(cell)
         if verdict.uncovered:
             groups.setdefault(("gap", (), None), []).append(cell)
+        if len(compiled.forbidden_in(picking, d, int(b), t)) == 3:
+            groups.setdefault(("forbidden", (), Decision.WAIT), []).append(cell)
         if verdict.decision is Decision.CHANGE_OBJECTIVE and int(b) == 0:
             infeasible.setdefault(key_rules, []).append(cell)
 
@@ -187,9 +193,30 @@ def check_policy(policy: Policy) -> tuple[Finding, ...]:
             )
             assert decision is not None
             message = (
-                f"Your conditions disagree when {region}: you asked me {asked}. "
+                f"Your conditions disagree {_when(region)}: you asked me {asked}. "
                 f"There I will {decision.words}, "
                 + ("as your priority says." if policy.priority else "the more cautious choice.")
+            )
+        elif (
+            kind == "forbidden"
+            and not rule_ids
+            and len(
+                compiled.forbidden_in(
+                    cells[0][0] == 0,
+                    grid.distance[cells[0][1]],
+                    int(grid.blocks[cells[0][2]]),
+                    grid.time[cells[0][3]],
+                )
+            )
+            == 3
+        ):
+            clauses = tuple(
+                dict.fromkeys(p.clause or f"never {p.decision}" for p in policy.forbidden)
+            )
+            message = (
+                f"{_when(region).capitalize()} you forbade every decision "
+                f"({', '.join(_quote(c) for c in clauses)}). The arm is stopped, so there I "
+                "will wait."
             )
         elif kind == "forbidden":
             banned = [p for p in policy.forbidden]
@@ -200,16 +227,18 @@ def check_policy(policy: Policy) -> tuple[Finding, ...]:
                 clauses = (policy.default_clause, *clauses)
             assert decision is not None
             message = (
-                f"When {region} you asked me for something you also forbade "
+                f"{_when(region).capitalize()} you asked me for something you also forbade "
                 f"({', '.join(_quote(c) for c in clauses)}). I will not do what is forbidden; "
                 f"there I will {decision.words}."
             )
         else:
             message = (
-                f"You did not say what to do when {region}. There I will decide as without "
+                f"You did not say what to do {_when(region).replace('every', 'any')}. "
+                "There I will decide as without "
                 "a condition: wait when close to the objective, not wait for more than "
                 f"{MAX_WAIT_S:g} s, change objective only while picking and only if another "
-                "block is closer, otherwise withdraw."
+                "block is closer, otherwise withdraw"
+                + (", and never do what you forbade." if policy.forbidden else ".")
             )
         findings.append(Finding(kind, message, clauses, region, decision))
     for rule_ids, cells in infeasible.items():
@@ -220,8 +249,8 @@ def check_policy(policy: Policy) -> tuple[Finding, ...]:
         findings.append(
             Finding(
                 "infeasible",
-                f"When {region} you asked me to change objective, but no other block is left; "
-                "the arm will stay where it is (Eq. 3.12).",
+                f"{_when(region).capitalize()} you asked me to change objective, but no other "
+                "block is left; the arm will stay where it is (Eq. 3.12).",
                 clauses,
                 region,
                 Decision.CHANGE_OBJECTIVE,

@@ -197,6 +197,13 @@ def _normalise(text: str) -> str:
     t = re.sub(r"\b(?:under any circumstances?|in any case|at any time|whatsoever|ever)\b", " ", t)
     # numbers glued to units: "0.2m" -> "0.2 m"; "20cm" -> "20 cm"
     t = re.sub(r"(\d)(m|cm|mm|s|sec|secs|seconds?|meters?|metres?)\b", r"\1 \2", t)
+    # "wait for 5 s, then withdraw" -> "wait for less than 5 s. withdraw after 5 s"
+    t = re.sub(
+        rf"\bwait (?:for )?(?:up to |at most )?(?P<n>{_NUM}) ?(?:s|sec|secs|seconds?)\b,?"
+        r"\s*(?:and )?then,?\s*(?P<x>[^.;!?]*)",
+        lambda m: f"wait for less than {m.group('n')} s. {m.group('x')} after {m.group('n')} s",
+        t,
+    )
     # negations of a decision -> the single marker "never"
     t = re.sub(
         r"\b(?:never ever|do not ever|don't ever|dont ever|do not|don't|dont|must not|mustn't"
@@ -334,6 +341,11 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
     def blocks_repl(m: re.Match[str]) -> str:
         n = count_value(m.group("n"))
         comparator = (m.group("cmp") or "").strip()
+        post = (m.group("post") or "").strip()
+        if post:
+            if comparator:
+                raise _NotUnderstoodError(clause, "two comparisons of the blocks left")
+            comparator = "at least" if post == "or more" else "at most"
         if comparator in ("more than", "over", "greater than"):
             put("blocks_left_min", n + 1)
         elif comparator in ("at least", "no less than", "not less than"):
@@ -353,7 +365,8 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
         rf"(?:there (?:are|is) |with |having |you have )?(?:still |only |exactly |just )?"
         rf"(?P<cmp>more than|over|greater than|at least|no less than|not less than|fewer than"
         rf"|less than|at most|no more than|not more than|up to)?\s*"
-        rf"\b(?P<n>{_COUNT})\s+(?:other |more |remaining |additional |available )?{_OBJECT}"
+        rf"\b(?P<n>{_COUNT})(?P<post>\s+or (?:more|fewer|less))?"
+        rf"\s+(?:other |more |remaining |additional |available )?{_OBJECT}"
         rf"(?:\s+(?:still\s+)?(?:left|remaining|remain|available|to pick(?: up)?))"
         rf"(?:\s+(?:on|in) the (?:table|workspace|board))?(?:\s+(?:ready )?to be picked(?: up)?)?",
         blocks_repl,
@@ -375,6 +388,18 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
             return " \u27e8b\u27e9 "
 
         t = re.sub(rf"\b{phrase}\b", zero, t)
+
+    def some_repl(m: re.Match[str]) -> str:
+        put("blocks_left_min", 1)
+        return " \u27e8b\u27e9 "
+
+    t = re.sub(
+        r"\b(?:there (?:are|is) )?(?:still )?(?:other|more|another|remaining|some other) "
+        r"(?:blocks?|cubes?|box(?:es)?|objects?) (?:are |is )?(?:still )?"
+        r"(?:left|remaining|available|on the table|to pick(?: up)?)\b",
+        some_repl,
+        t,
+    )
 
     # ---- distance to the objective
     dist_hits = 0
