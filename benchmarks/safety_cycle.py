@@ -12,7 +12,8 @@ Two implementations of the distance step are timed side by side:
 * ``numpy``: ``UR5e.capsules(q)`` then the closed-form vectorised numpy evaluation
   (:func:`gptally.perception.closest_from_capsules`), which works for any arm.
 
-It also times :func:`gptally.perception.all_pairs` (the per-link pairs the QP consumes) and
+It also times the per-link pairs the QP consumes (numpy ``all_pairs_from_capsules`` and
+``CoalDistance.all_pairs``) and
 ``SafetyFilter.filter`` warm-started along a smooth trajectory with those pairs as barriers.
 
 Run: ``python benchmarks/safety_cycle.py [--json] [--cycles N]``.
@@ -109,6 +110,9 @@ def run(cycles: int, seed: int = 0) -> dict[str, Any]:
     def all_pairs_step(k: int) -> object:
         return all_pairs_from_capsules(arm.capsules(qs[k & 1023]), avatar)
 
+    def all_pairs_coal_step(k: int) -> object:
+        return engine.all_pairs(qs[k & 1023], qds[k & 1023])
+
     # sanity: both paths give the same distance
     for k in range(50):
         a = engine.closest(qs[k])
@@ -118,6 +122,7 @@ def run(cycles: int, seed: int = 0) -> dict[str, Any]:
     coal = _stats(_time(coal_cycle, cycles))
     numpy_path = _stats(_time(numpy_cycle, cycles))
     pairs = _stats(_time(all_pairs_step, max(cycles // 4, 1000)))
+    pairs_coal = _stats(_time(all_pairs_coal_step, max(cycles // 4, 1000)))
     qp = _qp(arm, avatar, max(cycles // 4, 1000))
     load = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     return {
@@ -126,6 +131,7 @@ def run(cycles: int, seed: int = 0) -> dict[str, Any]:
         "cycle": coal,
         "cycle_numpy": numpy_path,
         "all_pairs_numpy": pairs,
+        "all_pairs_coal": pairs_coal,
         "qp_median_us": None if qp is None else qp["median_us"],
         "qp": qp,
         "qp_note": None if qp is not None else "gptally.robot.qp_filter not available",
@@ -188,7 +194,8 @@ def main() -> None:
     print(f"safety cycle, {result['cycles']} random configurations "
           f"(load average {result['load_average']}, {result['cpu_count']} CPUs)")
     for name, key in (("full cycle, coal path", "cycle"), ("full cycle, numpy path", "cycle_numpy"),
-                      ("all_pairs (numpy, with capsules)", "all_pairs_numpy"), ("QP filter", "qp")):
+                      ("all_pairs, numpy (with capsules)", "all_pairs_numpy"),
+                      ("all_pairs, coal (with velocities)", "all_pairs_coal"), ("QP filter", "qp")):
         stats = result[key]
         if stats is None:
             print(f"  {name:34s} not available")

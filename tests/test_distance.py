@@ -202,6 +202,19 @@ def test_coal_engine_agrees_with_numpy(ur5e) -> None:  # type: ignore[no-untyped
             np.testing.assert_allclose(fast.human_velocity, slow.human_velocity, atol=1e-7)
             np.testing.assert_allclose(fast.robot_velocity, slow.robot_velocity, atol=1e-7)
     assert engine.closest(q).robot_velocity is None
+    for _ in range(10):
+        q = rng.uniform(-math.pi, math.pi, 6)
+        qd = rng.uniform(-1.0, 1.0, 6)
+        fast_pairs = engine.all_pairs(q, qd)
+        slow_pairs = all_pairs(ur5e, q, avatar, qd=qd)
+        assert len(fast_pairs) == len(slow_pairs) == len(ur5e.link_names)
+        for fast, slow in zip(fast_pairs, slow_pairs, strict=True):
+            assert fast.robot_capsule == slow.robot_capsule
+            assert fast.signed_distance == pytest.approx(slow.signed_distance, abs=1e-9)
+            if fast.signed_distance > 1e-6:
+                assert fast.human_part == slow.human_part
+                np.testing.assert_allclose(fast.robot_velocity, slow.robot_velocity, atol=1e-7)
+    assert engine.all_pairs(q)[0].robot_velocity is None
     with pytest.raises(InvalidInputError, match="q"):
         engine.closest(np.full(6, np.nan))
     with pytest.raises(InvalidInputError, match="qd"):

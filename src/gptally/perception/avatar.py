@@ -89,9 +89,9 @@ class AvatarDimensions:
 
     Attributes:
         head_radius: sphere at the nose [m]. 0.15: the nose lies about 0.2 m in front of
-            the back of the head and 0.12-0.13 m below its top, so 0.15 covers the face and
-            the front two thirds of the skull; the rest faces away from the robot and is
-            covered by the body capsule's cap from below.
+            the back of the head and 0.12-0.13 m below its top, so 0.15 covers the face,
+            the top and the front two thirds of the skull. The back of the head faces away
+            from the robot (the user faces it); enlarge this if your user may turn away.
         hand_radius: sphere around the palm [m]. 0.10: with ``hand_offset`` 0.07 it reaches
             0.17 m beyond the wrist (the length of an adult hand is about 0.18-0.19 m, with
             the fingers curled less) and back over the wrist itself.

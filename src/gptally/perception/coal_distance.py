@@ -7,7 +7,8 @@ leaving C++: the arm's capsules are attached to its joints in a ``pinocchio.Geom
 the avatar's parts to the world, and one ``pinocchio.computeDistances`` call runs the
 forward kinematics, places every capsule and evaluates coal's closed-form capsule/capsule
 distance for every arm/avatar pair. Only the closest pair's result is read back. This is
-the control loop's cheapest way to the Safety Index's inputs.
+the control loop's cheapest way to the Safety Index's inputs. :meth:`CoalDistance.all_pairs`
+does the same per link (the QP filter's barriers), with one coal buffer per link.
 
 The engine derives each link capsule's pose in its joint frame from the arm's own
 ``capsules(q)`` and ``joint_placements(q)`` (so the two paths use the same primitives) and
@@ -19,7 +20,7 @@ An engine owns its pinocchio ``Data`` and coal buffers: use one per thread.
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import pinocchio as pin
@@ -122,6 +123,14 @@ class CoalDistance:
             for j in self._human_ids:
                 self._geometry.addCollisionPair(pin.CollisionPair(i, j))
         self._geometry_data = pin.GeometryData(self._geometry)
+        # one buffer per link with only that link's pairs active (for all_pairs)
+        self._link_buffers = []
+        for i in range(len(robot_ids)):
+            buffer = pin.GeometryData(self._geometry)
+            for k in range(len(self._geometry.collisionPairs)):
+                if k // parts != i:
+                    buffer.deactivateCollisionPair(k)
+            self._link_buffers.append(buffer)
         self._parts = parts
         self._avatar: HumanAvatar | None = None
         self._human_names: tuple[str, ...] = ()
@@ -186,6 +195,23 @@ class CoalDistance:
         self._human_names = capsules.names
         self._avatar = avatar if isinstance(avatar, HumanAvatar) else None
 
+    def _check_state(self, q: ArrayLike, qd: ArrayLike | None) -> FloatArray:
+        """Validate ``q`` / ``qd``; with ``qd``, run first-order kinematics into data.v."""
+        if not self._human_names:
+            raise InvalidInputError("avatar", None, "call set_avatar() first")
+        qa = np.asarray(q, dtype=np.float64)
+        if qa.shape != self._q_shape or not math.isfinite(float(qa @ qa)):
+            raise InvalidInputError("q", q, f"expected finite values of shape {self._q_shape}")
+        if qd is not None:
+            qda = np.asarray(qd, dtype=np.float64)
+            if qda.shape != self._q_shape or not math.isfinite(float(qda @ qda)):
+                raise InvalidInputError(
+                    "qd", qd, f"expected finite values of shape {self._q_shape}"
+                )
+            # joint velocities into data.v; the distance calls only redo placements
+            pin.forwardKinematics(self.model, self._data, qa, qda)
+        return qa
+
     def closest(self, q: ArrayLike, qd: ArrayLike | None = None) -> ClosestPair:
         """The closest arm/avatar pair at ``q`` (kinematics included).
 
@@ -202,28 +228,41 @@ class CoalDistance:
             InvalidInputError: no avatar set yet, or ``q`` / ``qd`` not finite or of the
                 wrong shape.
         """
-        if not self._human_names:
-            raise InvalidInputError("avatar", None, "call set_avatar() first")
-        qa = np.asarray(q, dtype=np.float64)
-        if qa.shape != self._q_shape or not math.isfinite(float(qa @ qa)):
-            raise InvalidInputError("q", q, f"expected finite values of shape {self._q_shape}")
-        if qd is not None:
-            qda = np.asarray(qd, dtype=np.float64)
-            if qda.shape != self._q_shape or not math.isfinite(float(qda @ qda)):
-                raise InvalidInputError(
-                    "qd", qd, f"expected finite values of shape {self._q_shape}"
-                )
-            # joint velocities into data.v; computeDistances below only redoes placements
-            pin.forwardKinematics(self.model, self._data, qa, qda)
+        qa = self._check_state(q, qd)
         index = pin.computeDistances(
             self.model, self._data, self._geometry, self._geometry_data, qa
         )
-        result = self._geometry_data.distanceResults[index]
         i, j = divmod(index, self._parts)
+        return self._pair(self._geometry_data.distanceResults[index], i, j, qd is not None)
+
+    def all_pairs(self, q: ArrayLike, qd: ArrayLike | None = None) -> tuple[ClosestPair, ...]:
+        """For every arm capsule (link), its closest pair with the avatar.
+
+        Same arguments and records as :meth:`closest`; one pair per link, in the arm's
+        capsule order (what :func:`~gptally.perception.distance.all_pairs` returns). Each
+        link has its own coal buffer with only its pairs active, so each minimum is found
+        in C++ as well.
+        """
+        qa = self._check_state(q, qd)
+        model, data, geometry = self.model, self._data, self._geometry
+        if qd is None:
+            pin.forwardKinematics(model, data, qa)
+        with_velocity = qd is not None
+        out = []
+        for i, buffer in enumerate(self._link_buffers):
+            pin.updateGeometryPlacements(model, data, geometry, buffer)
+            index = pin.computeDistances(geometry, buffer)
+            out.append(
+                self._pair(buffer.distanceResults[index], i, index - i * self._parts,
+                           with_velocity)
+            )
+        return tuple(out)
+
+    def _pair(self, result: Any, i: int, j: int, with_velocity: bool) -> ClosestPair:
         signed = result.min_distance
         robot_point = result.getNearestPoint1()
         human_point = result.getNearestPoint2()
-        normal = result.normal  # unit, robot -> human (coal's convention: o1 -> o2)
+        normal = result.normal  # unit, robot -> human (coal: object 1 -> object 2)
         human_velocity = None
         avatar = self._avatar
         if avatar is not None and avatar.velocity_a is not None:
@@ -238,7 +277,7 @@ class CoalDistance:
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
             human_velocity = avatar.point_velocity(j, t)
         robot_velocity = None
-        if qd is not None:
+        if with_velocity:
             # joint twist in the world frame (at the origin), moved to the witness point
             joint = self._link_joint_ids[i]
             motion = self._data.oMi[joint].act(self._data.v[joint])
