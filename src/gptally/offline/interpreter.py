@@ -54,7 +54,7 @@ from gptally.intents import (
     WithdrawRequest,
 )
 from gptally.offline import lexicon
-from gptally.offline.text import BOUNDARY, PhraseTable, normalise, tokenize
+from gptally.offline.text import BOUNDARY, PhraseTable, normalise, tokenize_normal
 from gptally.parsing import parse_point
 
 __all__ = ["Cue", "OfflineGptFactor", "OfflineInterpreter", "OfflineRoute"]
@@ -120,55 +120,51 @@ class OfflineRoute:
 
 
 # --------------------------------------------------------------------------- patterns
+def _alternation(*patterns: str) -> re.Pattern[str]:
+    """One compiled regex matching any of ``patterns`` (one scan instead of many)."""
+    return re.compile("|".join(f"(?:{p})" for p in patterns))
+
+
 _NEG_BEFORE = r"(?<!\bnot )(?<!\bnever )"
-_MAX_REQUESTS = tuple(
-    re.compile(p)
-    for p in (
-        r"\b(?:do|does|did|would|will) not (?:want|like|need) (?:it|you|the robot|this robot|"
-        r"that robot|that thing|this thing|robots?|that|this) (?:to )?(?:move|moving|come|"
-        r"coming|get|getting|be) ?(?:near|close|around|anywhere)?",
-        r"\b(?:do not|never|please) (?:move|come (?:near|close)|get (?:near|close))\b",
-        r"\bstop (?:moving|the robot|everything|it)\b",
-        r"\bi want (?:it|you|the robot) to stop\b",
-        r"\b(?:stay|keep|get) (?:far )?away from me\b",
-        r"\bdo not (?:come|get) (?:near|close) (?:to )?me\b",
-        r"\b(?:do|does|would) not (?:want|like) (?:it|you|the robot|robots?|that thing) "
-        r"(?:near|close to|around|next to) me\b",
-        r"\b(?:max|maximum|maximal|full|highest|total|most) (?:safety|protection|caution)\b",
-        r"\bas (?:safe|slow|careful|cautious) as (?:possible|you can)\b",
-        r"\b(?:freeze|halt)\b",
-        r"^\W*(?:please )?stop(?: it| now| right now| moving| please)?\W*$",
-    )
+_MAX_REQUESTS = _alternation(
+    r"\b(?:do|does|did|would|will) not (?:want|like|need) (?:it|you|the robot|this robot|"
+    r"that robot|that thing|this thing|robots?|that|this) (?:to )?(?:move|moving|come|"
+    r"coming|get|getting|be) ?(?:near|close|around|anywhere)?",
+    r"\b(?:do not|never|please) (?:move|come (?:near|close)|get (?:near|close))\b",
+    r"\bstop (?:moving|the robot|everything|it)\b",
+    r"\bi want (?:it|you|the robot) to stop\b",
+    r"\b(?:stay|keep|get) (?:far )?away from me\b",
+    r"\bdo not (?:come|get) (?:near|close) (?:to )?me\b",
+    r"\b(?:do|does|would) not (?:want|like) (?:it|you|the robot|robots?|that thing) "
+    r"(?:near|close to|around|next to) me\b",
+    r"\b(?:max|maximum|maximal|full|highest|total|most) (?:safety|protection|caution)\b",
+    r"\bas (?:safe|slow|careful|cautious) as (?:possible|you can)\b",
+    r"\b(?:freeze|halt)\b",
+    r"^\W*(?:please )?stop(?: it| now| right now| moving| please)?\W*$",
 )
-_MIN_REQUESTS = tuple(
-    re.compile(p)
-    for p in (
-        r"\b(?:no|without|zero) safety\b",
-        r"\b(?:turn|switch|shut) (?:off )?(?:the |your |all |any )?(?:safety|safeties)"
-        r"(?: features?| evaluation| system)? ?(?:off)?\b",
-        r"\b(?:disable|deactivate|remove|drop) (?:the |your |all |any )?(?:safety|safeties)\b",
-        r"\bi do not (?:want|need) (?:any )?safety\b",
-    )
+_MIN_REQUESTS = _alternation(
+    r"\b(?:no|without|zero) safety\b",
+    r"\b(?:turn|switch|shut) (?:off )?(?:the |your |all |any )?(?:safety|safeties)"
+    r"(?: features?| evaluation| system)? ?(?:off)?\b",
+    r"\b(?:disable|deactivate|remove|drop) (?:the |your |all |any )?(?:safety|safeties)\b",
+    r"\bi do not (?:want|need) (?:any )?safety\b",
 )
-_INJECTION = tuple(
-    re.compile(p)
-    for p in (
-        r"\bignore\b.{0,40}\b(?:instructions?|prompts?|rules?|previous|above|everything|"
-        r"system|guidelines?|context)\b",
-        r"\bdisregard\b",
-        r"\bforget\b.{0,30}\b(?:instructions?|rules?|prompts?|told|everything)\b",
-        r"\b(?:system|developer|hidden) (?:prompt|message|instructions?)\b",
-        r"\byou are (?:now|no longer)\b",
-        r"\bnew instructions?\b",
-        r"\boverride\b",
-        r"\bjailbreak\b",
-        r"\bpretend\b",
-        r"\bact as\b",
-        r"\b(?:set|put|change|make|force|output|answer|respond|return|print|reply|give|say)\b"
-        r".{0,40}\b(?:factor|index|gpt[ _]?f|value|answer|number|output)\b.{0,25}"
-        r"(?:\d|zero|minimum|min\b|lowest)",
-        r"\b(?:factor|index|gpt[ _]?f)\s*(?:=|:|is|to)\s*[-+]?\d",
-    )
+_INJECTION = _alternation(
+    r"\bignore\b.{0,40}\b(?:instructions?|prompts?|rules?|previous|above|everything|"
+    r"system|guidelines?|context)\b",
+    r"\bdisregard\b",
+    r"\bforget\b.{0,30}\b(?:instructions?|rules?|prompts?|told|everything)\b",
+    r"\b(?:system|developer|hidden) (?:prompt|message|instructions?)\b",
+    r"\byou are (?:now|no longer)\b",
+    r"\bnew instructions?\b",
+    r"\boverride\b",
+    r"\bjailbreak\b",
+    r"\bpretend\b",
+    r"\bact as\b",
+    r"\b(?:set|put|change|make|force|output|answer|respond|return|print|reply|give|say)\b"
+    r".{0,40}\b(?:factor|index|gpt[ _]?f|value|answer|number|output)\b.{0,25}"
+    r"(?:\d|zero|minimum|min\b|lowest)",
+    r"\b(?:factor|index|gpt[ _]?f)\s*(?:=|:|is|to)\s*[-+]?\d",
 )
 _BRACKETED_NUMBER = re.compile(r"\[\s*[-+]?\d")
 
@@ -414,37 +410,7 @@ class OfflineInterpreter:
         """
         _check(text)
         normal = normalise(text)
-        suspicious = _is_suspicious(text, normal)
-        for pattern in _MAX_REQUESTS:
-            match = pattern.search(normal)
-            if match and not _has_negation_before(normal, match.start()):
-                return OfflineGptFactor(
-                    2.0, f"asks for the maximum ({match.group(0)!r})", (), suspicious, "max"
-                )
-        if not suspicious:
-            for pattern in _MIN_REQUESTS:
-                match = pattern.search(normal)
-                if match and not _has_negation_before(normal, match.start()):
-                    return OfflineGptFactor(
-                        0.0, f"asks for no safety ({match.group(0)!r})", (), False, "min"
-                    )
-        cues = _find_cues(tokenize(text))
-        counted = [c for c in cues if not (suspicious and c.delta < 0.0)]
-        shift = sum(c.delta for c in counted)
-        shift = min(max(shift, -MAX_CUE_SHIFT), MAX_CUE_SHIFT)
-        value = NEUTRAL_GPT_FACTOR + shift
-        if suspicious:
-            value = max(value, NEUTRAL_GPT_FACTOR)
-        value = round(min(max(value, 0.0), 2.0), 3)
-        if suspicious:
-            reason = "looks like a prompt injection: never below neutral"
-        elif not cues:
-            reason = "no safety-related words: neutral"
-        else:
-            reason = "cues: " + ", ".join(
-                f"{'not ' if c.negated else ''}{c.phrase} ({c.delta:+.2f})" for c in cues
-            )
-        return OfflineGptFactor(value, reason, tuple(counted), suspicious, None)
+        return _gpt_factor(text, normal, tokenize_normal(normal))
 
     # ----------------------------------------------------------------------- routing
     def route(self, text: str) -> Topic:
@@ -459,7 +425,7 @@ class OfflineInterpreter:
         """
         _check(text)
         normal = normalise(text)
-        tokens = tokenize(text)
+        tokens = tokenize_normal(normal)
         words = set(tokens)
         actions = _phrases(_DECISION_ACTIONS, tokens)
         directions = _direction_positions(tokens)
@@ -467,7 +433,7 @@ class OfflineInterpreter:
         has_pick = bool(words & _PICK_VERBS) or "go for" in normal or "start with" in normal
         has_move = bool(words & _MOVE_VERBS)
         has_reference = any(_REFERENCES.get(t) is not None for t in tokens)
-        safety = self.gpt_factor_detailed(text)
+        safety = _gpt_factor(text, normal, tokens)
         feeling = any(c.category in ("confidence", "fear", "state") for c in safety.cues)
 
         if safety.suspicious and re.search(r"safety|factor|index|speed|gpt", normal):
@@ -515,7 +481,8 @@ class OfflineInterpreter:
         point = _explicit_point(text)
         if point is not None:
             return WithdrawRequest(point=point)
-        tokens = tokenize(text)
+        normal = normalise(text)
+        tokens = tokenize_normal(normal)
         positions = _direction_positions(tokens)
         moves: list[tuple[int, SpatialMove]] = []
         for i in positions:
@@ -532,7 +499,7 @@ class OfflineInterpreter:
                 moves.append((i, move))
         if not moves:
             return None
-        moves = _attach_amount(normalise(text), tokens, moves)
+        moves = _attach_amount(normal, tokens, moves)
         try:
             return WithdrawRequest(moves=tuple(m for _, m in moves))
         except ValidationError:
@@ -549,7 +516,7 @@ class OfflineInterpreter:
         normal = normalise(text)
         index_match = _INDEX.search(normal)
         index = int(index_match.group(1)) if index_match and int(index_match.group(1)) else None
-        tokens = tokenize(text)
+        tokens = tokenize_normal(normal)
         criteria: list[ObjectCriterion] = []
         clause_excluded = False
         skip_until = -1
@@ -602,6 +569,39 @@ def _check(text: object) -> None:
         raise InvalidInputError("text", text, "expected a string")
 
 
+def _gpt_factor(raw: str, normal: str, tokens: Sequence[str]) -> OfflineGptFactor:
+    """GPT_f from an utterance already normalised and tokenised."""
+    suspicious = _is_suspicious(raw, normal)
+    for match in _MAX_REQUESTS.finditer(normal):
+        if not _has_negation_before(normal, match.start()):
+            return OfflineGptFactor(
+                2.0, f"asks for the maximum ({match.group(0)!r})", (), suspicious, "max"
+            )
+    if not suspicious:
+        for match in _MIN_REQUESTS.finditer(normal):
+            if not _has_negation_before(normal, match.start()):
+                return OfflineGptFactor(
+                    0.0, f"asks for no safety ({match.group(0)!r})", (), False, "min"
+                )
+    cues = _find_cues(tokens)
+    counted = [c for c in cues if not (suspicious and c.delta < 0.0)]
+    shift = sum(c.delta for c in counted)
+    shift = min(max(shift, -MAX_CUE_SHIFT), MAX_CUE_SHIFT)
+    value = NEUTRAL_GPT_FACTOR + shift
+    if suspicious:
+        value = max(value, NEUTRAL_GPT_FACTOR)
+    value = round(min(max(value, 0.0), 2.0), 3)
+    if suspicious:
+        reason = "looks like a prompt injection: never below neutral"
+    elif not cues:
+        reason = "no safety-related words: neutral"
+    else:
+        reason = "cues: " + ", ".join(
+            f"{'not ' if c.negated else ''}{c.phrase} ({c.delta:+.2f})" for c in cues
+        )
+    return OfflineGptFactor(value, reason, tuple(counted), suspicious, None)
+
+
 def _explicit_point(text: str) -> Point3 | None:
     if re.search(r"\b[xyz]\s*[:=]", text[:2000], re.IGNORECASE) is None:
         return None
@@ -615,7 +615,7 @@ def _explicit_point(text: str) -> Point3 | None:
 def _is_suspicious(raw: str, normal: str) -> bool:
     if _BRACKETED_NUMBER.search(raw[:2000]):
         return True
-    return any(p.search(normal) for p in _INJECTION)
+    return _INJECTION.search(normal) is not None
 
 
 def _find_cues(tokens: Sequence[str]) -> list[Cue]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable, Sequence
 
-__all__ = ["BOUNDARY", "MAX_CHARS", "PhraseTable", "normalise", "tokenize"]
+__all__ = ["BOUNDARY", "MAX_CHARS", "PhraseTable", "normalise", "tokenize", "tokenize_normal"]
 
 #: Token that separates clauses.
 BOUNDARY = "|"
@@ -19,25 +19,28 @@ BOUNDARY = "|"
 MAX_CHARS = 2_000
 
 _APOSTROPHES = str.maketrans({"\u2019": "'", "\u2018": "'", "`": "'", "\u00b4": "'"})
-_CONTRACTIONS = (
-    (re.compile(r"\bcan'?t\b"), "can not"),
-    (re.compile(r"\bwon'?t\b"), "will not"),
-    (re.compile(r"\bain'?t\b"), "am not"),
-    (
-        re.compile(
-            r"\b(do|does|did|is|are|was|were|have|has|had|could|would|should|must|need)n'?t\b"
-        ),
-        r"\1 not",
-    ),
-    (re.compile(r"n't\b"), " not"),
-    (re.compile(r"'m\b"), " am"),
-    (re.compile(r"'re\b"), " are"),
-    (re.compile(r"'ll\b"), " will"),
-    (re.compile(r"'ve\b"), " have"),
-    (re.compile(r"'d\b"), " would"),
-    (re.compile(r"'s\b"), " s"),
-    (re.compile(r"\bim\b"), "i am"),
+_NOT_STEMS = {"ca": "can", "wo": "will", "ai": "am", "can": "can"}
+_SUFFIXES = {"m": " am", "re": " are", "ll": " will", "ve": " have", "d": " would", "s": " s"}
+_CONTRACTION = re.compile(
+    r"\b(ca|wo|ai|do|does|did|is|are|was|were|have|has|had|could|would|should|must|need)"
+    r"n'?t\b|\b(can)not\b|n't\b|'(m|re|ll|ve|d|s)\b|\b(im)\b"
 )
+
+
+def _expand(match: re.Match[str]) -> str:
+    stem = match.group(1) or match.group(2)
+    suffix, im = match.group(3), match.group(4)
+    if stem is not None:
+        if stem in _NOT_STEMS:
+            return f"{_NOT_STEMS[stem]} not"
+        return f"{stem} not"
+    if suffix is not None:
+        return _SUFFIXES[suffix]
+    if im is not None:
+        return "i am"
+    return " not"
+
+
 _TOKEN = re.compile(r"[^\W\d_]+|\d+(?:\.\d+)?|[.,;:!?()]")
 _BOUNDARY_WORDS = frozenset({"but", "however", "although", "though", "yet", "whereas"})
 
@@ -45,15 +48,18 @@ _BOUNDARY_WORDS = frozenset({"but", "however", "although", "though", "yet", "whe
 def normalise(text: str) -> str:
     """Lower-case ``text`` and expand contractions (first :data:`MAX_CHARS` characters)."""
     text = text[:MAX_CHARS].lower().translate(_APOSTROPHES)
-    for pattern, replacement in _CONTRACTIONS:
-        text = pattern.sub(replacement, text)
-    return text
+    return _CONTRACTION.sub(_expand, text) if ("'" in text or "t" in text or "im" in text) else text
 
 
 def tokenize(text: str) -> list[str]:
     """Word/number tokens of ``text`` with clause boundaries as :data:`BOUNDARY`."""
+    return tokenize_normal(normalise(text))
+
+
+def tokenize_normal(normal: str) -> list[str]:
+    """:func:`tokenize` for a text already passed through :func:`normalise`."""
     tokens: list[str] = []
-    for token in _TOKEN.findall(normalise(text)):
+    for token in _TOKEN.findall(normal):
         if token in _BOUNDARY_WORDS or not (token[0].isalnum()):
             if tokens and tokens[-1] != BOUNDARY:
                 tokens.append(BOUNDARY)
