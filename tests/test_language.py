@@ -106,6 +106,9 @@ def test_invalid_arguments_are_the_callers_bug() -> None:
             estimate_gpt_factor("hi", previous=previous)  # type: ignore[arg-type]
     with pytest.raises(InvalidInputError):
         route(42)  # type: ignore[arg-type]
+    for call in (estimate_gpt_factor, route, interpret_withdraw_request):
+        with pytest.raises(InvalidInputError):
+            call("hi", "openai:gpt-4")  # type: ignore[operator]
 
 
 # --------------------------------------------------------------------------- LLM path

@@ -23,7 +23,8 @@ Documented outcomes (no exception reaches the caller for a model's failure):
   suspicious, a model's answer below the offline value (which is never below the neutral
   1.0 for such utterances) is replaced by the offline value (``guarded=True``).
 
-Only a non-string ``text`` or an invalid ``previous`` raise
+Only a non-string ``text``, an invalid ``previous`` or an ``llm`` that is not an
+:class:`~gptally.llm.LLM` raise
 (:class:`~gptally.errors.InvalidInputError`): those are the caller's bugs.
 """
 
@@ -171,6 +172,11 @@ def _check_previous(previous: float | None) -> float | None:
     return value
 
 
+def _check_llm(llm: object) -> None:
+    if llm is not None and not isinstance(llm, LLM):
+        raise InvalidInputError("llm", llm, "expected an LLM backend (gptally.llm.LLM) or None")
+
+
 def _interpreter(interpreter: OfflineInterpreter | None) -> OfflineInterpreter:
     return _DEFAULT_INTERPRETER if interpreter is None else interpreter
 
@@ -310,6 +316,7 @@ def estimate_gpt_factor_detailed(
     start = time.perf_counter()
     text = _check_text(text)
     previous = _check_previous(previous)
+    _check_llm(llm)
     offline = _interpreter(interpreter).gpt_factor_detailed(text)
     if llm is None:
         return _offline_estimate(offline, start)
@@ -333,6 +340,7 @@ async def aestimate_gpt_factor_detailed(
     start = time.perf_counter()
     text = _check_text(text)
     previous = _check_previous(previous)
+    _check_llm(llm)
     offline = _interpreter(interpreter).gpt_factor_detailed(text)
     if llm is None:
         return _offline_estimate(offline, start)
@@ -446,6 +454,7 @@ def route_detailed(
     """
     start = time.perf_counter()
     text = _check_text(text)
+    _check_llm(llm)
     if llm is None:
         return _offline_route(text, interpreter, start)
     messages, schema = _route_request(text, structured)
@@ -466,6 +475,7 @@ async def aroute_detailed(
     """The ``asyncio`` twin of :func:`route_detailed` (same outcomes)."""
     start = time.perf_counter()
     text = _check_text(text)
+    _check_llm(llm)
     if llm is None:
         return _offline_route(text, interpreter, start)
     messages, schema = _route_request(text, structured)
@@ -524,6 +534,7 @@ def _interpret(
 ) -> IntentResult[IntentT]:
     start = time.perf_counter()
     text = _check_text(text)
+    _check_llm(llm)
 
     def from_offline() -> IntentT | None:
         return offline(text)
