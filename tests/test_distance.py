@@ -15,6 +15,8 @@ from gptally.geometry import Capsules, closest_points_segments
 from gptally.perception import (
     PARTS,
     HumanAvatar,
+    HumanTracker,
+    UntrustedHumanError,
     all_pairs,
     all_pairs_from_capsules,
     closest_distance,
@@ -127,6 +129,20 @@ def test_human_velocity_of_the_closest_point() -> None:
     assert closest_distance(arm, q, HumanAvatar.from_keypoints(POSE)).human_velocity is None
 
 
+def test_tracker_states_must_be_trustworthy() -> None:
+    arm = FakeArm()
+    tracker = HumanTracker()
+    with pytest.raises(UntrustedHumanError, match="no_human"):
+        closest_distance(arm, (0.0, 0.0, 0.0), tracker.state())
+    tracker.update(POSE, 0.0)
+    state = tracker.update(POSE, 0.03)
+    pair = closest_distance(arm, (0.0, 0.0, 0.0), state)
+    assert pair.human_velocity is not None  # the tracker's velocities come along
+    np.testing.assert_allclose(pair.human_velocity, 0.0)
+    with pytest.raises(UntrustedHumanError, match="stale"):
+        all_pairs(arm, (0.0, 0.0, 0.0), tracker.state(now=5.0))
+
+
 def test_overlap_is_clipped_and_signed() -> None:
     arm = FakeArm(radii=(0.06, 0.05, 0.3))
     avatar = HumanAvatar.from_keypoints(POSE)
@@ -221,3 +237,5 @@ def test_coal_engine_agrees_with_numpy(ur5e) -> None:  # type: ignore[no-untyped
         engine.closest(np.zeros(6), np.zeros(5))
     with pytest.raises(InvalidInputError, match="parts"):
         engine.set_avatar(Capsules.spheres([[1.0, 0, 0]], [0.1], ["x"]))
+    with pytest.raises(UntrustedHumanError):
+        engine.set_avatar(HumanTracker().state())

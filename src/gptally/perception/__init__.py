@@ -24,10 +24,12 @@ from gptally.perception.distance import (
     ArmGeometry,
     ClosestPair,
     PointJacobianArm,
+    UntrustedHumanError,
     all_pairs,
     all_pairs_from_capsules,
     closest_distance,
     closest_from_capsules,
+    human_avatar,
 )
 from gptally.perception.keypoints import (
     KEYPOINT_INDEX,
@@ -83,6 +85,7 @@ __all__ = [
     "ScriptedSpeechRecognizer",
     "SpeechRecognizer",
     "TrackerConfig",
+    "UntrustedHumanError",
     "all_pairs",
     "all_pairs_from_capsules",
     "closest_distance",
@@ -90,6 +93,7 @@ __all__ = [
     "deproject",
     "deproject_masked",
     "from_landmarks",
+    "human_avatar",
     "keypoint_array",
     "torso_centre",
 ]

@@ -29,7 +29,8 @@ from numpy.typing import ArrayLike, NDArray
 from gptally.errors import InvalidInputError
 from gptally.geometry import Capsules
 from gptally.perception.avatar import HumanAvatar
-from gptally.perception.distance import ClosestPair
+from gptally.perception.distance import ClosestPair, human_avatar
+from gptally.perception.tracker import HumanState
 
 __all__ = ["CoalDistance", "PinocchioArm"]
 
@@ -165,12 +166,16 @@ class CoalDistance:
                     "arm", name, "capsule does not move rigidly with its link_joints entry"
                 )
 
-    def set_avatar(self, avatar: HumanAvatar | Capsules) -> None:
+    def set_avatar(self, avatar: HumanAvatar | HumanState | Capsules) -> None:
         """Place the avatar's parts (call at the perception rate, not every cycle).
 
         Raises:
             InvalidInputError: the avatar does not have ``parts`` capsules.
+            UntrustedHumanError: a tracker state that is not trustworthy (the previous
+                avatar is kept; the caller must stop the arm).
         """
+        if isinstance(avatar, HumanState):
+            avatar = human_avatar(avatar)
         capsules = avatar.capsules() if isinstance(avatar, HumanAvatar) else avatar
         if len(capsules) != self._parts:
             raise InvalidInputError(

@@ -23,7 +23,7 @@ from typing import NamedTuple, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gptally.errors import InvalidInputError
+from gptally.errors import InvalidInputError, PerceptionError
 from gptally.geometry import (
     Capsules,
     PreparedCapsules,
@@ -31,15 +31,18 @@ from gptally.geometry import (
     fallback_normal,
 )
 from gptally.perception.avatar import HumanAvatar
+from gptally.perception.tracker import HumanState
 
 __all__ = [
     "ArmGeometry",
     "ClosestPair",
     "PointJacobianArm",
+    "UntrustedHumanError",
     "all_pairs",
     "all_pairs_from_capsules",
     "closest_distance",
     "closest_from_capsules",
+    "human_avatar",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -100,7 +103,21 @@ class ClosestPair(NamedTuple):
     robot_velocity: FloatArray | None = None
 
 
-AvatarInput = HumanAvatar | Capsules | PreparedCapsules
+class UntrustedHumanError(PerceptionError):
+    """A distance was asked for a tracked human that is not trustworthy (stop the arm).
+
+    Attributes:
+        status: the :class:`~gptally.perception.tracker.HumanStatus` of the state.
+    """
+
+    def __init__(self, state: HumanState) -> None:
+        self.status = state.status
+        super().__init__(
+            f"no trustworthy human (status {state.status.value}, held {list(state.held)})"
+        )
+
+
+AvatarInput = HumanAvatar | HumanState | Capsules | PreparedCapsules
 
 
 def closest_distance(
@@ -115,11 +132,15 @@ def closest_distance(
     Args:
         arm: the arm model (``capsules(q)``; ``point_jacobian`` too when ``qd`` is given).
         q: joint configuration [rad].
-        avatar: the avatar (or any capsule set standing for the human).
+        avatar: the avatar, a tracker state (which must be trustworthy), or any capsule
+            set standing for the human.
         qd: joint velocities [rad/s]; when given, ``robot_velocity`` is filled.
 
     Returns:
         The pair with the smallest signed distance over all arm/avatar capsule pairs.
+
+    Raises:
+        UntrustedHumanError: ``avatar`` is a stale or incomplete tracker state.
     """
     return closest_from_capsules(arm.capsules(q), avatar, arm=arm, q=q, qd=qd)
 
@@ -240,7 +261,22 @@ def _robot_velocities(
     return np.stack(rows)
 
 
+def human_avatar(avatar: HumanAvatar | HumanState) -> HumanAvatar:
+    """The avatar to measure against; a tracker state must be trustworthy.
+
+    Raises:
+        UntrustedHumanError: a :class:`HumanState` that is stale or has no avatar.
+    """
+    if isinstance(avatar, HumanState):
+        if not avatar.trustworthy or avatar.avatar is None:
+            raise UntrustedHumanError(avatar)
+        return avatar.avatar
+    return avatar
+
+
 def _prepared(avatar: AvatarInput) -> tuple[PreparedCapsules, HumanAvatar | None]:
+    if isinstance(avatar, HumanState):
+        avatar = human_avatar(avatar)
     if isinstance(avatar, HumanAvatar):
         return avatar.prepared, avatar
     if isinstance(avatar, PreparedCapsules):
