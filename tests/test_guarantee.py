@@ -18,6 +18,7 @@ test, so that it can catch the module being wrong.
 
 from __future__ import annotations
 
+import asyncio
 import math
 
 import numpy as np
@@ -28,11 +29,18 @@ from gptally.constraints import Checked, Constraints, GoToObject, GoToParking, G
 from gptally.errors import LLMConnectionError, LLMError, LLMResponseError, LLMTimeoutError
 from gptally.llm.base import LLMResponse
 from gptally.llm.testing import ScriptedLLM
-from gptally.objective import ObjectiveScene, choose_objective_intent, choose_objective_llm
+from gptally.objective import (
+    ObjectiveScene,
+    achoose_objective_llm,
+    choose_objective_intent,
+    choose_objective_llm,
+)
 from gptally.offline import OfflineInterpreter
 from gptally.safety_index import speed_scale
 from gptally.withdrawal import (
     WithdrawalScene,
+    afull_llm_withdrawal,
+    amodified_withdrawal_llm,
     full_llm_withdrawal,
     modified_withdrawal_intent,
     modified_withdrawal_llm,
@@ -325,6 +333,41 @@ def test_offline_intents_are_always_admissible(
     checked = choose_objective_intent(interpreter.object_query(text), objective, constraints, si)
     assert_admissible(
         checked,
+        constraints,
+        robot=robot,
+        obstacle=robot,
+        si=si,
+        remaining=remaining,
+        kinds=(Stay, GoToObject),
+    )
+
+
+@settings(max_examples=40, deadline=None)
+@given(answers, position, position, objects, sis)
+def test_async_paths_are_always_admissible(
+    answer: object,
+    robot: tuple[float, float, float],
+    obstacle: tuple[float, float, float],
+    remaining: tuple[tuple[float, float, float], ...],
+    si: float,
+) -> None:
+    constraints = Constraints()
+    scene = WithdrawalScene(robot_position=robot, obstacle_position=obstacle)
+    objective = ObjectiveScene(objects=remaining, robot_position=robot)
+
+    async def run() -> list[Checked]:
+        return [
+            await afull_llm_withdrawal(ScriptedLLM([answer]), "l", scene, constraints, si),  # type: ignore[list-item]
+            await amodified_withdrawal_llm(ScriptedLLM([answer]), "l", scene, constraints, si),  # type: ignore[list-item]
+            await achoose_objective_llm(ScriptedLLM([answer]), "t", objective, constraints, si),  # type: ignore[list-item]
+        ]
+
+    full, modified, chosen = asyncio.run(run())
+    kw = {"robot": robot, "obstacle": obstacle, "si": si}
+    assert_admissible(full, constraints, kinds=(Stay, GoToPoint, GoToParking), **kw)  # type: ignore[arg-type]
+    assert_admissible(modified, constraints, kinds=(Stay, GoToParking), **kw)  # type: ignore[arg-type]
+    assert_admissible(
+        chosen,
         constraints,
         robot=robot,
         obstacle=robot,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 
 import numpy as np
@@ -15,6 +16,7 @@ from gptally.intents import ObjectCriterion, ObjectQuery
 from gptally.llm.testing import ScriptedLLM
 from gptally.objective import (
     ObjectiveScene,
+    achoose_objective_llm,
     check_objective_answer,
     choose_objective_intent,
     choose_objective_llm,
@@ -290,3 +292,24 @@ def test_eq_5_1_rejects_bad_input() -> None:
         objective_error((0.2, 0.4), [])
     with pytest.raises(InvalidInputError):
         objective_error((math.nan, 0.4), [(0.2, 0.4)])
+
+
+def test_async_objective_matches_the_sync_one() -> None:
+    got = asyncio.run(achoose_objective_llm(ScriptedLLM(["[3]"]), "t", SCENE, C, 0.95))
+    assert got.command == GoToObject(2, GRID[2], speed_scale(0.95))
+    failed = asyncio.run(achoose_objective_llm(ScriptedLLM([RuntimeError()]), "t", SCENE, C, 0.95))
+    assert failed.command == Stay(EE) and failed.rules == (Rule.NO_ANSWER,)
+
+
+def test_broken_objects_are_not_offered_to_the_model() -> None:
+    objects = ((math.nan, 0.0, 0.1), (0.3, 0.2, 0.1), (0.4, -0.2, 0.1))
+    scene = ObjectiveScene(objects=objects, robot_position=EE)
+    assert scene.listed() == (1, 2)
+    llm = ScriptedLLM(["[2]"])
+    checked = choose_objective_llm(llm, "t", scene, C, 0.95)
+    assert checked.command == GoToObject(2, objects[2], speed_scale(0.95))  # box2 = 2nd real one
+    text = "\n".join(m.content for m in llm.calls[0].messages)
+    assert "box3" not in text and "nan" not in text.lower()
+    beyond = check_objective_answer("[3]", scene, C, 0.95)
+    assert beyond.command == Stay(EE) and beyond.rules == (Rule.OBJECT_NOT_REMAINING,)
+    assert beyond.fallbacks[0].rejected == "box3"

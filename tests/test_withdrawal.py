@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import math
 
 import numpy as np
@@ -13,18 +14,22 @@ from gptally.constraints import Constraints, GoToParking, GoToPoint, Rule
 from gptally.errors import InvalidInputError, LLMTimeoutError, ParameterError
 from gptally.intents import Point3, SpatialMove, WithdrawRequest
 from gptally.llm.testing import ScriptedLLM
-from gptally.robot.ur5e import UR5e
+from gptally.robot import UR5e
 from gptally.withdrawal import (
     DisengageReason,
     VirtualForceWithdrawal,
+    WithdrawalMethod,
     WithdrawalParams,
     WithdrawalScene,
+    afull_llm_withdrawal,
+    amodified_withdrawal_llm,
     check_full_llm_answer,
     damped_pseudo_inverse,
     full_llm_withdrawal,
     modified_withdrawal_intent,
     modified_withdrawal_llm,
     move_parking,
+    plan_withdrawal,
     virtual_forces,
 )
 from gptally.workspace import DEFAULT_PARKING, withdrawal_angle
@@ -308,3 +313,36 @@ def test_an_unrenderable_scene_means_parking() -> None:
 def test_check_full_llm_answer_with_low_si_keeps_the_arm_slow() -> None:
     checked = check_full_llm_answer("[x: 0.3, y: -0.1, z: 0.45]", SCENE, C, si=0.1)
     assert checked.command == GoToPoint((0.3, -0.1, 0.45), 0.0)
+
+
+def test_async_variants_match_the_sync_ones() -> None:
+    answer = "[x: 0.3, y: -0.1, z: 0.45]"
+    for sync, run in (
+        (full_llm_withdrawal, afull_llm_withdrawal),
+        (modified_withdrawal_llm, amodified_withdrawal_llm),
+    ):
+        expected = sync(ScriptedLLM([answer]), "left", SCENE, C, 0.95)
+        got = asyncio.run(run(ScriptedLLM([answer]), "left", SCENE, C, 0.95))  # type: ignore[operator]
+        assert got.command == expected.command and got.prompt == expected.prompt
+        failed = asyncio.run(run(ScriptedLLM([LLMTimeoutError("slow")]), "l", SCENE, C, 0.95))  # type: ignore[operator]
+        assert failed.command == GoToParking(DEFAULT_PARKING, failed.command.speed_scale)
+        assert failed.rules == (Rule.NO_ANSWER,)
+
+
+def test_plan_withdrawal_dispatches_the_three_methods() -> None:
+    original = plan_withdrawal(WithdrawalMethod.ORIGINAL, SCENE, C, 1.0)
+    assert original.command == GoToParking(DEFAULT_PARKING, 1.0)
+    left = WithdrawRequest(moves=(SpatialMove(direction="left"),))
+    modified = plan_withdrawal("modified", SCENE, C, 1.0, intent=left)
+    assert modified.command == GoToParking((0.3, -0.1, 0.4), 1.0, moved=True)
+    llm = ScriptedLLM(["[x: 0.3, y: -0.25, z: 0.4]"])
+    by_model = plan_withdrawal("modified", SCENE, C, 1.0, llm=llm, request="left", intent=left)
+    assert by_model.command == GoToParking((0.3, -0.25, 0.4), 1.0, moved=True)
+    llm = ScriptedLLM(["[x: 0.3, y: -0.1, z: 0.45]"])
+    full = plan_withdrawal(WithdrawalMethod.FULL_LLM, SCENE, C, 1.0, llm=llm, request="left")
+    assert full.command == GoToPoint((0.3, -0.1, 0.45), 1.0)
+    no_model = plan_withdrawal(WithdrawalMethod.FULL_LLM, SCENE, C, 1.0, request="left")
+    assert no_model.command == GoToParking(DEFAULT_PARKING, 1.0)
+    unknown = plan_withdrawal("teleport", SCENE, C, 1.0)
+    assert unknown.command == GoToParking(DEFAULT_PARKING, 1.0)
+    assert "teleport" in unknown.fallbacks[0].detail

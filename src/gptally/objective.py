@@ -47,13 +47,14 @@ from gptally.workspace import DEFAULT_USER_POSITION, Point
 
 if TYPE_CHECKING:
     from gptally.intents import ObjectCriterion, ObjectQuery
-    from gptally.llm.base import LLM
+    from gptally.llm.base import LLM, ChatMessage
     from gptally.prompts.base import PromptTemplate
 
 __all__ = [
     "ObjectiveError",
     "ObjectiveScene",
     "Resolution",
+    "achoose_objective_llm",
     "check_objective_answer",
     "choose_objective_intent",
     "choose_objective_llm",
@@ -332,6 +333,52 @@ def check_objective_answer(
     return Checked(Stay(here), (fallback,), raw=text)
 
 
+def _render(
+    prompt: PromptTemplate | None, request: str, scene: ObjectiveScene
+) -> tuple[str | None, list[ChatMessage] | None, str]:
+    """``(prompt key, messages, "")``, or ``(key or None, None, reason)``; never raises."""
+    key = prompt.key if prompt is not None else None
+    try:
+        if prompt is None:
+            from gptally.prompts import PROMPTS
+
+            prompt = PROMPTS["objective"]
+            key = prompt.key
+        messages = prompt.render(
+            request=request,
+            boxes=[scene.objects[i] for i in scene.listed()],
+            end_effector=scene.robot_position,
+            user_position=scene.user_position,
+            base_position=scene.robot_base,
+        )
+    except Exception as error:  # e.g. no boxes, or a NaN in the scene
+        return key, None, f"prompt could not be rendered: {error}"[:300]
+    return key, messages, ""
+
+
+def _finish(
+    key: str | None,
+    response: object,
+    reason: str,
+    scene: ObjectiveScene,
+    constraints: Constraints,
+    si: float,
+) -> Checked:
+    text = getattr(response, "text", None)
+    if response is None or not isinstance(text, str):
+        checked = constraints.object_choice(
+            None,
+            scene.objects,
+            scene.robot_position,
+            si,
+            no_answer_reason=reason or "model returned no text",
+        )
+        return replace(checked, prompt=key)
+    latency = getattr(response, "latency_s", None)
+    checked = check_objective_answer(text, scene, constraints, si)
+    return replace(checked, prompt=key, latency_s=latency if isinstance(latency, float) else None)
+
+
 def choose_objective_llm(
     llm: LLM,
     request: str,
@@ -357,43 +404,34 @@ def choose_objective_llm(
         ``GoToObject`` for a real remaining block, otherwise ``Stay`` with the rule that
         fired -- also when the model fails or answers nonsense. Never raises.
     """
-    try:
-        if prompt is None:
-            from gptally.prompts import PROMPTS
+    key, messages, reason = _render(prompt, request, scene)
+    response: object = None
+    if messages is not None:
+        try:
+            response = llm.complete(messages)
+        except Exception as error:  # a failing model must never reach the arm
+            reason = f"model failed: {type(error).__name__}: {error}"[:300]
+    return _finish(key, response, reason, scene, constraints, si)
 
-            prompt = PROMPTS["objective"]
-        key = prompt.key
-        messages = prompt.render(
-            request=request,
-            boxes=[scene.objects[i] for i in scene.listed()],
-            end_effector=scene.robot_position,
-            user_position=scene.user_position,
-            base_position=scene.robot_base,
-        )
-    except Exception as error:  # e.g. no boxes, or a NaN in the scene
-        checked = constraints.object_choice(
-            None,
-            scene.objects,
-            scene.robot_position,
-            si,
-            no_answer_reason=f"prompt could not be rendered: {error}"[:300],
-        )
-        return replace(checked, prompt=prompt.key if prompt is not None else None)
-    try:
-        response = llm.complete(messages)
-        text = response.text
-        latency = response.latency_s
-    except Exception as error:  # a failing model must never reach the arm
-        checked = constraints.object_choice(
-            None,
-            scene.objects,
-            scene.robot_position,
-            si,
-            no_answer_reason=f"model failed: {type(error).__name__}: {error}"[:300],
-        )
-        return replace(checked, prompt=key)
-    checked = check_objective_answer(text, scene, constraints, si)
-    return replace(checked, prompt=key, latency_s=latency if isinstance(latency, float) else None)
+
+async def achoose_objective_llm(
+    llm: LLM,
+    request: str,
+    scene: ObjectiveScene,
+    constraints: Constraints,
+    si: float,
+    *,
+    prompt: PromptTemplate | None = None,
+) -> Checked:
+    """:func:`choose_objective_llm` for asyncio (``llm.acomplete``). Never raises."""
+    key, messages, reason = _render(prompt, request, scene)
+    response: object = None
+    if messages is not None:
+        try:
+            response = await llm.acomplete(messages)
+        except Exception as error:  # a failing model must never reach the arm
+            reason = f"model failed: {type(error).__name__}: {error}"[:300]
+    return _finish(key, response, reason, scene, constraints, si)
 
 
 # --------------------------------------------------------------------------------------

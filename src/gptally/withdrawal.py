@@ -49,9 +49,12 @@ __all__ = [
     "Kinematics",
     "VirtualForceWithdrawal",
     "VirtualForces",
+    "WithdrawalMethod",
     "WithdrawalParams",
     "WithdrawalScene",
     "WithdrawalStep",
+    "afull_llm_withdrawal",
+    "amodified_withdrawal_llm",
     "check_full_llm_answer",
     "check_modified_answer",
     "damped_pseudo_inverse",
@@ -59,6 +62,7 @@ __all__ = [
     "modified_withdrawal_intent",
     "modified_withdrawal_llm",
     "move_parking",
+    "plan_withdrawal",
     "virtual_forces",
 ]
 
@@ -571,61 +575,103 @@ def _parse_point(text: str) -> tuple[Point | None, str]:
     return point, ""
 
 
+_FULL = "full_withdrawal"
+_MODIFIED = "modified_withdrawal"
+
+
+def _target(
+    method: str,
+    point: Point | None,
+    scene: WithdrawalScene,
+    constraints: Constraints,
+    si: float,
+    *,
+    raw: str | None = None,
+    reason: str = "",
+) -> Checked:
+    check = constraints.intermediate_point if method == _FULL else constraints.parking_target
+    return check(
+        point,
+        scene.robot_position,
+        scene.obstacle_position,
+        si,
+        raw=raw,
+        no_answer_reason=reason,
+    )
+
+
+def _check_answer(
+    method: str, text: object, scene: WithdrawalScene, constraints: Constraints, si: float
+) -> Checked:
+    if not isinstance(text, str):
+        reason = f"answer is not text: {type(text).__name__}"
+        return _target(method, None, scene, constraints, si, reason=reason)
+    point, reason = _parse_point(text)
+    return _target(method, point, scene, constraints, si, raw=text, reason=reason)
+
+
 def check_full_llm_answer(
     text: str, scene: WithdrawalScene, constraints: Constraints, si: float
 ) -> Checked:
     """Parse a Prompt 5 answer and apply Eq. 3.9, 3.13, 3.14 and 3.15 (no model call).
 
-    Never raises: an unparseable answer goes to the parking position (Rule.NO_ANSWER).
+    Returns:
+        ``GoToPoint`` for an accepted point, else ``GoToParking(P_parking)`` with the rule
+        that fired (``Rule.NO_ANSWER`` for an unparseable answer). Never raises.
     """
-    if not isinstance(text, str):
-        return constraints.intermediate_point(
-            None,
-            scene.robot_position,
-            scene.obstacle_position,
-            si,
-            no_answer_reason=f"answer is not text: {type(text).__name__}",
-        )
-    point, reason = _parse_point(text)
-    return constraints.intermediate_point(
-        point,
-        scene.robot_position,
-        scene.obstacle_position,
-        si,
-        raw=text,
-        no_answer_reason=reason,
-    )
+    return _check_answer(_FULL, text, scene, constraints, si)
 
 
 def check_modified_answer(
     text: str, scene: WithdrawalScene, constraints: Constraints, si: float
 ) -> Checked:
-    """Parse a Prompt 4 answer (a moved parking position) and check it like a point."""
-    if not isinstance(text, str):
-        return constraints.parking_target(
-            None,
-            scene.robot_position,
-            scene.obstacle_position,
-            si,
-            no_answer_reason=f"answer is not text: {type(text).__name__}",
-        )
-    point, reason = _parse_point(text)
-    return constraints.parking_target(
-        point,
-        scene.robot_position,
-        scene.obstacle_position,
-        si,
-        raw=text,
-        no_answer_reason=reason,
-    )
+    """Parse a Prompt 4 answer (a moved parking position) and check it like a point.
+
+    Returns:
+        ``GoToParking(point, moved=True)`` when accepted, else ``GoToParking(P_parking)``.
+        Never raises.
+    """
+    return _check_answer(_MODIFIED, text, scene, constraints, si)
 
 
-def _ask(llm: LLM, messages: list[ChatMessage]) -> tuple[str | None, float | None, str]:
-    """One model call: ``(text, latency, "")`` or ``(None, None, reason)``; never raises."""
+def _render(
+    method: str,
+    prompt: PromptTemplate | None,
+    request: str,
+    scene: WithdrawalScene,
+    constraints: Constraints,
+) -> tuple[str | None, list[ChatMessage] | None, str]:
+    """``(prompt key, messages, "")``, or ``(key or None, None, reason)``; never raises."""
+    key = prompt.key if prompt is not None else None
     try:
-        response = llm.complete(messages)
-    except Exception as error:  # a failing model must never reach the arm
-        return None, None, f"model failed: {type(error).__name__}: {error}"[:300]
+        if prompt is None:
+            from gptally.prompts import PROMPTS
+
+            prompt = PROMPTS[method]
+            key = prompt.key
+        if method == _FULL:
+            messages = prompt.render(
+                request=request,
+                end_effector=scene.robot_position,
+                obstacle_position=scene.obstacle_position,
+                phi_lim_rad=constraints.phi_lim,
+                min_height_m=constraints.workspace.min_height,
+                user_position=scene.user_position,
+                stack_position=scene.stack_position,
+            )
+        else:
+            messages = prompt.render(
+                request=request,
+                parking_position=scene.parking,
+                user_position=scene.user_position,
+                stack_position=scene.stack_position,
+            )
+    except Exception as error:  # e.g. a NaN in the scene: do not ask about a broken state
+        return key, None, f"prompt could not be rendered: {error}"[:300]
+    return key, messages, ""
+
+
+def _answer(response: object) -> tuple[str | None, float | None, str]:
     text = getattr(response, "text", None)
     if not isinstance(text, str):
         return None, None, "model returned no text"
@@ -633,12 +679,42 @@ def _ask(llm: LLM, messages: list[ChatMessage]) -> tuple[str | None, float | Non
     return text, latency if isinstance(latency, float) else None, ""
 
 
-def _template(prompt: PromptTemplate | None, name: str) -> PromptTemplate:
-    if prompt is not None:
-        return prompt
-    from gptally.prompts import PROMPTS
+def _failed(error: Exception) -> tuple[None, None, str]:
+    return None, None, f"model failed: {type(error).__name__}: {error}"[:300]
 
-    return PROMPTS[name]
+
+def _ask(llm: LLM, messages: list[ChatMessage]) -> tuple[str | None, float | None, str]:
+    """One blocking model call: ``(text, latency, "")`` or ``(None, None, reason)``."""
+    try:
+        response = llm.complete(messages)
+    except Exception as error:  # a failing model must never reach the arm
+        return _failed(error)
+    return _answer(response)
+
+
+async def _aask(llm: LLM, messages: list[ChatMessage]) -> tuple[str | None, float | None, str]:
+    """One asyncio model call (cancellation still propagates)."""
+    try:
+        response = await llm.acomplete(messages)
+    except Exception as error:  # a failing model must never reach the arm
+        return _failed(error)
+    return _answer(response)
+
+
+def _finish(
+    method: str,
+    key: str | None,
+    reply: tuple[str | None, float | None, str],
+    scene: WithdrawalScene,
+    constraints: Constraints,
+    si: float,
+) -> Checked:
+    text, latency, reason = reply
+    if text is None:
+        checked = _target(method, None, scene, constraints, si, reason=reason)
+    else:
+        checked = _check_answer(method, text, scene, constraints, si)
+    return replace(checked, prompt=key, latency_s=latency)
 
 
 def full_llm_withdrawal(
@@ -657,7 +733,9 @@ def full_llm_withdrawal(
         request: the user's words L_in ("Withdraw on my left").
         scene: P_robot, P_human, P_head, the stack.
         constraints: W, P_parking, phi_lim and m(SI).
-        si: the current Safety Index.
+        si: the Safety Index the motion is to be scaled by (Eq. 3.15). At a stop m(SI) is
+            0; the caller may pass the SI of the intended, separating motion, which the
+            modified Safety Index rates less dangerous (Eq. 3.4, rho).
         prompt: the template to render (default ``PROMPTS["full_withdrawal"]``, Prompt 5);
             it receives ``request``, ``end_effector``, ``obstacle_position``,
             ``phi_lim_rad``, ``min_height_m``, ``user_position`` and ``stack_position``.
@@ -666,32 +744,24 @@ def full_llm_withdrawal(
         ``GoToPoint`` when the proposal is accepted, else ``GoToParking`` with the fallback
         recorded -- also when the model fails or answers nonsense. Never raises.
     """
-    try:
-        template = _template(prompt, "full_withdrawal")
-        key = template.key
-        messages = template.render(
-            request=request,
-            end_effector=scene.robot_position,
-            obstacle_position=scene.obstacle_position,
-            phi_lim_rad=constraints.phi_lim,
-            min_height_m=constraints.workspace.min_height,
-            user_position=scene.user_position,
-            stack_position=scene.stack_position,
-        )
-    except Exception as error:  # e.g. a NaN in the scene
-        reason = f"prompt could not be rendered: {error}"[:300]
-        checked = constraints.intermediate_point(
-            None, scene.robot_position, scene.obstacle_position, si, no_answer_reason=reason
-        )
-        return replace(checked, prompt=prompt.key if prompt is not None else None)
-    text, latency, reason = _ask(llm, messages)
-    if text is None:
-        checked = constraints.intermediate_point(
-            None, scene.robot_position, scene.obstacle_position, si, no_answer_reason=reason
-        )
-    else:
-        checked = check_full_llm_answer(text, scene, constraints, si)
-    return replace(checked, prompt=key, latency_s=latency)
+    key, messages, reason = _render(_FULL, prompt, request, scene, constraints)
+    reply = (None, None, reason) if messages is None else _ask(llm, messages)
+    return _finish(_FULL, key, reply, scene, constraints, si)
+
+
+async def afull_llm_withdrawal(
+    llm: LLM,
+    request: str,
+    scene: WithdrawalScene,
+    constraints: Constraints,
+    si: float,
+    *,
+    prompt: PromptTemplate | None = None,
+) -> Checked:
+    """:func:`full_llm_withdrawal` for asyncio (``llm.acomplete``). Never raises."""
+    key, messages, reason = _render(_FULL, prompt, request, scene, constraints)
+    reply = (None, None, reason) if messages is None else await _aask(llm, messages)
+    return _finish(_FULL, key, reply, scene, constraints, si)
 
 
 def modified_withdrawal_llm(
@@ -714,31 +784,79 @@ def modified_withdrawal_llm(
         request: the user's words L_in ("Move toward the left side of the stack!").
         scene: the current parking position, P_head, the stack, P_robot, P_human.
         constraints: W, P_parking, phi_lim and m(SI).
-        si: the current Safety Index.
+        si: the Safety Index the motion is to be scaled by (see :func:`full_llm_withdrawal`).
         prompt: the template to render (default ``PROMPTS["modified_withdrawal"]``, Prompt
             4); it receives ``request``, ``parking_position``, ``user_position`` and
             ``stack_position``.
     """
+    key, messages, reason = _render(_MODIFIED, prompt, request, scene, constraints)
+    reply = (None, None, reason) if messages is None else _ask(llm, messages)
+    return _finish(_MODIFIED, key, reply, scene, constraints, si)
+
+
+async def amodified_withdrawal_llm(
+    llm: LLM,
+    request: str,
+    scene: WithdrawalScene,
+    constraints: Constraints,
+    si: float,
+    *,
+    prompt: PromptTemplate | None = None,
+) -> Checked:
+    """:func:`modified_withdrawal_llm` for asyncio (``llm.acomplete``). Never raises."""
+    key, messages, reason = _render(_MODIFIED, prompt, request, scene, constraints)
+    reply = (None, None, reason) if messages is None else await _aask(llm, messages)
+    return _finish(_MODIFIED, key, reply, scene, constraints, si)
+
+
+class WithdrawalMethod(str, Enum):
+    """The three withdrawal strategies of Section 3.6.1 (Withdrawal 1-3 of Fig. 5.8)."""
+
+    ORIGINAL = "original"
+    """Alg. 5 with the predefined parking position ([72])."""
+    MODIFIED = "modified"
+    """Alg. 5 with the parking position moved by language (Eq. 3.7-3.8)."""
+    FULL_LLM = "full_llm"
+    """A model proposes the withdrawal point itself (Eq. 3.9-3.10)."""
+
+
+def plan_withdrawal(
+    method: WithdrawalMethod | str,
+    scene: WithdrawalScene,
+    constraints: Constraints,
+    si: float,
+    *,
+    request: str | None = None,
+    llm: LLM | None = None,
+    intent: WithdrawRequest | None = None,
+) -> Checked:
+    """The checked target of a withdrawal, whichever method (one entry point for callers).
+
+    * ``ORIGINAL``: ``GoToParking(P_parking)``.
+    * ``MODIFIED``: with ``llm`` and ``request``, Prompt 4; otherwise the spatial
+      ``intent`` resolved by geometry (:func:`modified_withdrawal_intent`).
+    * ``FULL_LLM``: Prompt 5 with ``llm`` and ``request``; without a model, the parking
+      position (reported as no answer).
+
+    Never raises (an unknown method name is reported and parks).
+    """
     try:
-        template = _template(prompt, "modified_withdrawal")
-        key = template.key
-        messages = template.render(
-            request=request,
-            parking_position=scene.parking,
-            user_position=scene.user_position,
-            stack_position=scene.stack_position,
+        chosen = WithdrawalMethod(method)
+    except ValueError:
+        return constraints.parking_target(
+            None,
+            scene.robot_position,
+            scene.obstacle_position,
+            si,
+            no_answer_reason=f"unknown withdrawal method {method!r}",
         )
-    except Exception as error:  # e.g. a NaN in the scene
-        reason = f"prompt could not be rendered: {error}"[:300]
-        checked = constraints.parking_target(
-            None, scene.robot_position, scene.obstacle_position, si, no_answer_reason=reason
-        )
-        return replace(checked, prompt=prompt.key if prompt is not None else None)
-    text, latency, reason = _ask(llm, messages)
-    if text is None:
-        checked = constraints.parking_target(
-            None, scene.robot_position, scene.obstacle_position, si, no_answer_reason=reason
-        )
-    else:
-        checked = check_modified_answer(text, scene, constraints, si)
-    return replace(checked, prompt=key, latency_s=latency)
+    if chosen is WithdrawalMethod.MODIFIED:
+        if llm is not None and request is not None:
+            return modified_withdrawal_llm(llm, request, scene, constraints, si)
+        return modified_withdrawal_intent(intent, scene, constraints, si)
+    if chosen is WithdrawalMethod.FULL_LLM and llm is not None and request is not None:
+        return full_llm_withdrawal(llm, request, scene, constraints, si)
+    reason = "original method" if chosen is WithdrawalMethod.ORIGINAL else "no model or request"
+    return constraints.parking_target(
+        None, scene.robot_position, scene.obstacle_position, si, no_answer_reason=reason
+    )
