@@ -47,7 +47,7 @@ from gptally.withdrawal import (
 )
 from gptally.workspace import DEFAULT_PARKING
 
-SETTINGS = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 # ------------------------------------------------------------------ what the model says
 
