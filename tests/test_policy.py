@@ -121,6 +121,18 @@ def test_more_paraphrase_forms() -> None:
     assert some.policy.rules[0].when.blocks_left_min == 1 and some.policy.default == "wait"
 
 
+def test_only_and_never_unless() -> None:
+    only = compile_condition("Wait only when placing. Otherwise withdraw.").policy
+    assert [(p.decision, p.when.action) for p in only.forbidden] == [("wait", "picking")]
+    assert _labels_of("Wait only when placing. Otherwise withdraw.") == [D] * 12 + [W] * 12
+    never = compile_condition("Never withdraw unless placing. Otherwise wait.").policy
+    assert [(p.decision, p.when.action) for p in never.forbidden] == [("withdraw", "picking")]
+    exception = compile_condition("Always wait, but change objective when picking.")
+    assert exception.policy.default == "wait"
+    assert any(f.kind == "interpreted" for f in exception.findings)
+    assert _labels_of("Always wait, but change objective when picking.") == [C] * 12 + [W] * 12
+
+
 def test_everything_forbidden_is_said_and_waits() -> None:
     text = "Never wait. Never withdraw. Never change objective."
     result = compile_condition(text)
@@ -135,9 +147,13 @@ def test_time_rule_changes_the_decision_after_5_s() -> None:
     ctx = STATES[0].context.with_condition(text)
     early = decider.decide(ctx)
     late = decider.decide(ctx.with_time_stopped(6.0))
-    # "wait" everywhere and "withdraw" after 5 s overlap: a contradiction, resolved to WAIT
-    assert early.decision is W and not early.contradictory
-    assert late.decision is W and late.contradictory
+    # the unconditional "wait" is read as the default, the timed rule as its exception
+    assert early.decision is W and early.basis == "default"
+    assert late.decision is D and late.basis == "rule"
+    both = "Always wait. Always withdraw after 5 s. Otherwise change objective."
+    late_both = decider.decide(ctx.with_condition(both).with_time_stopped(6.0))
+    # with an explicit default, "always wait" covers everything: a contradiction, said
+    assert late_both.decision is W and late_both.contradictory
     unless = "Always wait unless you have been stopped for more than 5 s. Otherwise withdraw."
     assert decider.decide(ctx.with_condition(unless).with_time_stopped(6.0)).decision is D
 

@@ -560,6 +560,50 @@ def _token_decisions(masked: str) -> list[Decision]:
     return [_DECISION_OF[k] for k in re.findall(r"\u27e8([wdc])\u27e9", masked)]
 
 
+def _conjoin(a: Condition, b: Condition) -> Condition | None:
+    """The conjunction of two conditions, or None when it holds nowhere."""
+    fa, fb = a.model_dump(), b.model_dump()
+    if fa["action"] and fb["action"] and fa["action"] != fb["action"]:
+        return None
+    merged: dict[str, object] = {"action": fa["action"] or fb["action"]}
+    for low, high in (
+        ("distance_min_m", "distance_max_m"),
+        ("blocks_left_min", "blocks_left_max"),
+        ("time_min_s", "time_max_s"),
+    ):
+        lows = [v for v in (fa[low], fb[low]) if v is not None]
+        highs = [v for v in (fa[high], fb[high]) if v is not None]
+        merged[low] = max(lows) if lows else None
+        merged[high] = min(highs) if highs else None
+    try:
+        return Condition.model_validate(merged)
+    except ValueError:
+        return None  # an empty interval
+
+
+def _complement(condition: Condition) -> list[Condition]:
+    """Conditions whose union is exactly where ``condition`` does not hold."""
+    pieces: list[Condition] = []
+    if condition.action is not None:
+        pieces.append(Condition(action="placing" if condition.action == "picking" else "picking"))
+    if condition.distance_min_m is not None and condition.distance_min_m > 0:
+        pieces.append(Condition(distance_max_m=condition.distance_min_m))
+    if condition.distance_max_m is not None:
+        pieces.append(Condition(distance_min_m=condition.distance_max_m))
+    if condition.blocks_left_min is not None and condition.blocks_left_min > 0:
+        pieces.append(Condition(blocks_left_max=condition.blocks_left_min - 1))
+    if condition.blocks_left_max is not None:
+        pieces.append(Condition(blocks_left_min=condition.blocks_left_max + 1))
+    if condition.time_min_s is not None and condition.time_min_s > 0:
+        pieces.append(Condition(time_max_s=condition.time_min_s))
+    if condition.time_max_s is not None:
+        pieces.append(Condition(time_min_s=condition.time_max_s))
+    return pieces
+
+
+_ONLY = re.compile(r"\bonly\b")
+
+
 def _parse_segment(segment: str, out: _Assembly) -> None:
     clause = segment.strip()
     masked, decisions = _mask_decisions(clause)
@@ -597,16 +641,33 @@ def _parse_segment(segment: str, out: _Assembly) -> None:
         _check_leftovers(head_masked + " " + tail_masked, clause)
         if unless.condition.is_empty:
             raise _NotUnderstoodError(clause, "'unless' without a condition")
-        if "never" in kinds or "otherwise" in kinds:
-            raise _NotUnderstoodError(clause, "'unless' mixed with 'never' or 'otherwise'")
-        out.rules.append(
-            Rule(decision=label, when=when.condition, unless=unless.condition, clause=clause)
-        )
+        if "otherwise" in kinds or _ONLY.search(head_masked + tail_masked):
+            raise _NotUnderstoodError(clause, "'unless' mixed with 'otherwise' or 'only'")
+        if "never" in kinds:
+            # "never X unless C": X is forbidden wherever C does not hold
+            for piece in _complement(unless.condition):
+                region = _conjoin(when.condition, piece)
+                if region is not None:
+                    out.prohibitions.append(Prohibition(decision=label, when=region, clause=clause))
+        else:
+            out.rules.append(
+                Rule(decision=label, when=when.condition, unless=unless.condition, clause=clause)
+            )
         out.interpreted += [(clause, i) for i in when.interpreted + unless.interpreted]
         return
     rest, cond = _parse_conditions(masked, clause)
+    only = bool(_ONLY.search(rest))
+    rest = _ONLY.sub(" ", rest)
     _check_leftovers(rest, clause)
     out.interpreted += [(clause, i) for i in cond.interpreted]
+    if only:
+        # "X only when C": X where C holds, and X is forbidden wherever C does not
+        if "never" in kinds or "otherwise" in kinds or cond.condition.is_empty:
+            raise _NotUnderstoodError(clause, "'only' without a plain condition")
+        out.rules.append(Rule(decision=label, when=cond.condition, clause=clause))
+        for piece in _complement(cond.condition):
+            out.prohibitions.append(Prohibition(decision=label, when=piece, clause=clause))
+        return
     if "never" in kinds:
         if "otherwise" in kinds:
             raise _NotUnderstoodError(clause, "'never' mixed with 'otherwise'")
@@ -669,6 +730,27 @@ def compile_condition(text: str) -> CompileResult:
         return CompileResult(Policy(source_text=source), findings, False)
 
     notes: list[Finding] = []
+    unconditional = [r for r in out.rules if r.when.is_empty and r.unless is None]
+    conditional = [r for r in out.rules if r not in unconditional]
+    if (
+        unconditional
+        and conditional
+        and not out.defaults
+        and len({r.decision for r in unconditional}) == 1
+    ):
+        # "Always wait, but change objective when picking": the specific rule is the
+        # exception, the unconditional one what happens everywhere else.
+        general = unconditional[0]
+        out.rules = conditional
+        out.defaults.append((general.action, general.clause))
+        notes.append(
+            Finding(
+                "interpreted",
+                f"I read \u201c{general.clause}\u201d as what I do wherever your other "
+                "conditions do not apply.",
+                (general.clause,),
+            )
+        )
     default: Decision | None = None
     default_clause = ""
     if out.defaults:
