@@ -166,11 +166,13 @@ def test_parse_structured_rejects_invalid_answers(text: str) -> None:
         st.text(max_size=200),
         st.recursive(
             st.none() | st.booleans() | st.floats() | st.text(max_size=10),
-            lambda inner: st.lists(inner, max_size=3)
-            | st.dictionaries(
-                st.sampled_from(["gpt_factor", "topic", "moves", "point", "criteria", "x"]),
-                inner,
-                max_size=3,
+            lambda inner: (
+                st.lists(inner, max_size=3)
+                | st.dictionaries(
+                    st.sampled_from(["gpt_factor", "topic", "moves", "point", "criteria", "x"]),
+                    inner,
+                    max_size=3,
+                )
             ),
             max_leaves=8,
         ).map(json.dumps),

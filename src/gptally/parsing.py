@@ -125,9 +125,7 @@ def _to_float(token: str) -> float:
 # --------------------------------------------------------------------------- [x]
 _GROUP = re.compile(r"\[([^\[\]]{0,80})\]")
 # an optional short label ("x:", "answer =", "Safety Index:") then one number
-_CHOICE_BODY = re.compile(
-    rf"^\s*(?:[A-Za-z_][A-Za-z _]{{0,30}}?\s*[:=]\s*)?({_NUM})\s*\.?\s*$"
-)
+_CHOICE_BODY = re.compile(rf"^\s*(?:[A-Za-z_][A-Za-z _]{{0,30}}?\s*[:=]\s*)?({_NUM})\s*\.?\s*$")
 _BARE = re.compile(rf"^\s*(?:answer\s*[:=]?\s*)?({_NUM})\s*[.!]?\s*$", re.IGNORECASE)
 _NON_FINITE = re.compile(r"\b(?:nan|inf|infinity)\b", re.IGNORECASE)
 
