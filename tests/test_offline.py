@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import statistics
+import time
 
 import pytest
 from hypothesis import given, settings
@@ -201,6 +203,7 @@ def test_word_salad_is_bounded(text: str) -> None:
 def test_deterministic_and_typed() -> None:
     text = "I am very afraid of robots"
     assert INTERP.gpt_factor_detailed(text) == OfflineInterpreter().gpt_factor_detailed(text)
+    assert INTERP.safety_perception(text).gpt_factor == INTERP.gpt_factor(text)
     with pytest.raises(InvalidInputError):
         INTERP.gpt_factor(None)  # type: ignore[arg-type]
     with pytest.raises(InvalidInputError):
@@ -337,3 +340,19 @@ def test_object_index_and_nothing() -> None:
     assert INTERP.object_query("I am afraid of robots") is None
     # "1 block left" is a count, not a side
     assert INTERP.object_query("There is 1 block left") is None
+
+
+def test_answers_well_under_a_millisecond() -> None:
+    # the requirement is < 1 ms per call; the median is typically ~50 us, so this
+    # generous check only fails on a real regression, not on a busy machine
+    texts = [p for p, _, _ in TABLE_5_1] + [t for t, _ in ROUTES]
+    samples = []
+    for _ in range(5):
+        for text in texts:
+            start = time.perf_counter()
+            INTERP.route(text)
+            INTERP.gpt_factor(text)
+            INTERP.withdraw_request(text)
+            INTERP.object_query(text)
+            samples.append(time.perf_counter() - start)
+    assert statistics.median(samples) < 1e-3

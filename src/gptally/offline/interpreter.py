@@ -49,6 +49,7 @@ from gptally.intents import (
     Point3,
     Reference,
     Relation,
+    SafetyPerception,
     SpatialMove,
     Topic,
     WithdrawRequest,
@@ -401,6 +402,10 @@ class OfflineInterpreter:
     def gpt_factor(self, text: str) -> float:
         """GPT_f in [0, 2] for an utterance about how the user feels (Prompt 2)."""
         return self.gpt_factor_detailed(text).gpt_factor
+
+    def safety_perception(self, text: str) -> SafetyPerception:
+        """The :class:`~gptally.intents.SafetyPerception` intent of an utterance."""
+        return SafetyPerception(gpt_factor=self.gpt_factor(text))
 
     def gpt_factor_detailed(self, text: str) -> OfflineGptFactor:
         """GPT_f with the cues that produced it.
