@@ -19,6 +19,7 @@ test, so that it can catch the module being wrong.
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 
 import numpy as np
@@ -27,6 +28,7 @@ from hypothesis import strategies as st
 
 from gptally.constraints import Checked, Constraints, GoToObject, GoToParking, GoToPoint, Stay
 from gptally.errors import LLMConnectionError, LLMError, LLMResponseError, LLMTimeoutError
+from gptally.language import interpret_object_query, interpret_withdraw_request
 from gptally.llm.base import LLMResponse
 from gptally.llm.testing import ScriptedLLM
 from gptally.objective import (
@@ -368,6 +370,101 @@ def test_async_paths_are_always_admissible(
     assert_admissible(modified, constraints, kinds=(Stay, GoToParking), **kw)  # type: ignore[arg-type]
     assert_admissible(
         chosen,
+        constraints,
+        robot=robot,
+        obstacle=robot,
+        si=si,
+        remaining=remaining,
+        kinds=(Stay, GoToObject),
+    )
+
+
+# structured mode: the model answers JSON for an intent (gptally.language), geometry resolves it
+json_numbers = st.one_of(
+    st.floats(allow_nan=False, allow_infinity=False), st.integers(-(10**6), 10**6), st.none()
+)
+
+
+def _move_json(valid: bool) -> st.SearchStrategy[dict[str, object]]:
+    directions = ["left", "right", "higher", "lower", "closer", "further"]
+    references = ["user", "robot", "stack"]
+    if not valid:
+        directions, references = [*directions, "up", "inside"], [*references, "table"]
+    distance = st.one_of(st.none(), st.floats(0.001, 2.0))
+    return st.fixed_dictionaries(
+        {
+            "direction": st.sampled_from(directions),
+            "reference": st.sampled_from(references),
+            "distance_m": st.one_of(distance, json_numbers) if not valid else distance,
+        }
+    )
+
+
+def _withdraw_json(valid: bool) -> st.SearchStrategy[str]:
+    coordinate = st.floats(-10.0, 10.0) if valid else json_numbers
+    return st.one_of(
+        st.fixed_dictionaries(
+            {"moves": st.lists(_move_json(valid), min_size=1, max_size=3), "point": st.none()}
+        ),
+        st.fixed_dictionaries(
+            {
+                "moves": st.just([]),
+                "point": st.fixed_dictionaries({"x": coordinate, "y": coordinate, "z": coordinate}),
+            }
+        ),
+    ).map(json.dumps)
+
+
+def _object_json(valid: bool) -> st.SearchStrategy[str]:
+    relations = ["close_to", "far_from", "left_of", "right_of", "between"]
+    criterion = st.fixed_dictionaries(
+        {
+            "relation": st.sampled_from(relations if valid else [*relations, "on"]),
+            "reference": st.sampled_from(["user", "robot", "stack"]),
+            "superlative": st.booleans(),
+            "exclude": st.booleans(),
+        }
+    )
+    index = st.one_of(st.none(), st.integers(1, 12)) if valid else json_numbers
+    return st.fixed_dictionaries(
+        {"criteria": st.lists(criterion, min_size=1, max_size=3), "index": index}
+    ).map(json.dumps)
+
+
+withdraw_json = st.one_of(_withdraw_json(True), _withdraw_json(True), _withdraw_json(False))
+object_json = st.one_of(_object_json(True), _object_json(True), _object_json(False))
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.one_of(withdraw_json, withdraw_json, texts),
+    st.one_of(object_json, object_json, texts),
+    position,
+    position,
+    objects,
+    sis,
+)
+def test_structured_intent_paths_are_always_admissible(
+    withdraw_answer: str,
+    object_answer: str,
+    robot: tuple[float, float, float],
+    obstacle: tuple[float, float, float],
+    remaining: tuple[tuple[float, float, float], ...],
+    si: float,
+) -> None:
+    constraints = Constraints()
+    scene = WithdrawalScene(robot_position=robot, obstacle_position=obstacle)
+    request = interpret_withdraw_request("move to my left", ScriptedLLM([withdraw_answer]))
+    checked = modified_withdrawal_intent(request.intent, scene, constraints, si)
+    assert_admissible(
+        checked, constraints, robot=robot, obstacle=obstacle, si=si, kinds=(Stay, GoToParking)
+    )
+    query = interpret_object_query("take a block close to me", ScriptedLLM([object_answer]))
+    objective = ObjectiveScene(objects=remaining, robot_position=robot)
+    checked = choose_objective_intent(query.intent, objective, constraints, si)
+    event(f"withdraw source={request.source}, object source={query.source}")
+    assert_admissible(
+        checked,
         constraints,
         robot=robot,
         obstacle=robot,
