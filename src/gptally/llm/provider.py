@@ -35,6 +35,7 @@ import logging
 import math
 import os
 import random
+import ssl
 import threading
 import time
 from collections.abc import Mapping
@@ -75,6 +76,23 @@ RETRY_STATUS = frozenset({408, 429})
 
 _JITTER = 0.1  # fraction of the backoff added at random
 _BODY_EXCERPT = 500  # characters of an error body kept in LLMStatusError
+
+
+_SSL_LOCK = threading.Lock()
+_SSL_CONTEXT: ssl.SSLContext | None = None
+
+
+def _ssl_context() -> ssl.SSLContext:
+    """One verifying TLS context for every client of the process.
+
+    Building it loads the CA bundle (tens of milliseconds, more on a busy machine); sharing
+    it makes creating a client cheap and keeps that cost out of the first request's time.
+    """
+    global _SSL_CONTEXT
+    with _SSL_LOCK:
+        if _SSL_CONTEXT is None:
+            _SSL_CONTEXT = httpx.create_ssl_context()
+        return _SSL_CONTEXT
 
 
 def resolve_base_url(base_url: str | None = None) -> str:
@@ -242,6 +260,7 @@ class OpenAICompatibleProvider:
         self._aclient: httpx.AsyncClient | None = None
         self._aloop: asyncio.AbstractEventLoop | None = None
         self._closed = False
+        self._ssl = _ssl_context()
 
     # -- properties -----------------------------------------------------------------------
 
@@ -291,7 +310,9 @@ class OpenAICompatibleProvider:
             if self._closed:
                 raise LLMError(f"{self!r} is closed")
             if self._client is None:
-                self._client = httpx.Client(timeout=self._timeout(), follow_redirects=False)
+                self._client = httpx.Client(
+                    timeout=self._timeout(), follow_redirects=False, verify=self._ssl
+                )
             return self._client
 
     def _async_client(self) -> httpx.AsyncClient:
@@ -301,7 +322,9 @@ class OpenAICompatibleProvider:
         if self._aclient is None or self._aloop is not loop or self._aloop.is_closed():
             # An AsyncClient's connections belong to the loop that opened them: a new
             # event loop (e.g. a second asyncio.run) gets a fresh client.
-            self._aclient = httpx.AsyncClient(timeout=self._timeout(), follow_redirects=False)
+            self._aclient = httpx.AsyncClient(
+                timeout=self._timeout(), follow_redirects=False, verify=self._ssl
+            )
             self._aloop = loop
         return self._aclient
 
