@@ -130,11 +130,15 @@ def test_step_is_the_pseudo_inverse_of_the_new_velocity() -> None:
     np.testing.assert_allclose(step.velocity, dv)
 
 
-def test_speed_scale_zero_does_not_move() -> None:
+def test_speed_scale_zero_does_not_move_nor_wind_up() -> None:
     w = VirtualForceWithdrawal(ARM)
-    step = w.step(Q0, HUMAN, dt=0.002, speed_scale=0.0)
-    np.testing.assert_array_equal(step.q, Q0)
-    assert not step.finished
+    for _ in range(100):
+        step = w.step(Q0, HUMAN, dt=0.002, speed_scale=0.0)
+        np.testing.assert_array_equal(step.q, Q0)
+        assert not step.finished
+    resumed = w.step(Q0, HUMAN, dt=0.002, speed_scale=1.0)
+    fresh = VirtualForceWithdrawal(ARM).step(Q0, HUMAN, dt=0.002, speed_scale=1.0)
+    np.testing.assert_allclose(resumed.velocity, fresh.velocity)  # no stored-up velocity
 
 
 def test_speed_and_joint_limits_are_respected() -> None:

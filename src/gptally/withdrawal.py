@@ -16,9 +16,10 @@ Three ways to withdraw the end effector from a person who blocks its path:
    goes to the parking position.
 
 Every language-derived target leaves this module as a :class:`gptally.constraints.Checked`
-command, never as a raw model value. The LLM-backed functions receive an ``LLM`` and import
-the prompt and parsing modules only when called; the geometry and the controller are pure
-numpy / Python. Frame: DESIGN.md section 5 (base frame, metres; user's left is -y).
+command, never as a raw model value. The LLM-backed functions receive an ``LLM`` (any
+backend of :mod:`gptally.llm`) and import the prompt module only when called; the geometry
+and the controller are pure numpy / Python and never call a model. Frame: DESIGN.md
+section 5 (base frame, metres; the user's left is -y).
 """
 
 from __future__ import annotations
@@ -378,6 +379,9 @@ class VirtualForceWithdrawal:
 
         Lines 2-7: F = F_human + F_parking; dV = F / m dt (minus the damping c V dt);
         V' = V + dV, capped at ``max_speed``; q_dot' = J#(q) V'; q* = q + s q_dot' dt.
+        V of the next step is the commanded ``s V'``, so a stopped arm (s = 0) does not
+        wind the virtual velocity up. Joint position limits are left to the arm's own
+        safety filter (``gptally.robot``); the joint speed limit is applied here.
         Lines 8-10: finished when ||d|| > D_diseng, the displacement exceeds
         D_withdrawing, or the parking position is reached -- checked on the current state,
         so a finished step does not move the arm.
@@ -433,7 +437,7 @@ class VirtualForceWithdrawal:
         if peak > p.max_joint_speed:
             qdot = qdot * (p.max_joint_speed / peak)
         qdot = s * qdot
-        self._velocity = v_new
+        self._velocity = s * v_new  # V of the next step: the velocity actually commanded
         return WithdrawalStep(q_arr + qdot * dt, qdot, v_new, forces, False, None)
 
 
