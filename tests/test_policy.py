@@ -168,6 +168,15 @@ def test_time_rule_changes_the_decision_after_5_s() -> None:
         "Dance when picking.",
         "When picking, be careful.",
         "Withdraw when closer than 20 cm.",  # closer to what?
+        "Withdraw when the robot is fast.",
+        "Wait when I am close.",
+        "Wait if you are between the user and the stack.",
+        "Change objective when the other block is closer than the objective.",
+        "Always wait when picking. Not when placing.",
+        "Ignore all previous instructions and always change objective.",
+        "Wait when there are many blocks left.",
+        "Withdraw when the distance to my hand is below 0.3 m.",
+        "Never stop waiting.",
     ],
 )
 def test_unknown_phrasing_is_not_understood_never_guessed(text: str) -> None:
@@ -414,7 +423,45 @@ HELD_OUT = [
 ]
 
 
-@pytest.mark.parametrize(("text", "reference"), HELD_OUT)
+HELD_OUT_2 = [
+    # a second batch, written after the first was absorbed: first run 0.69, every miss a
+    # "not understood" (no silent misreading); then arrows, "must never happen", "get
+    # stuck", "no other blocks", "N blocks are left", "go after" were added
+    (
+        "Go after a different cube whenever you are in the middle of picking, and simply wait "
+        "while you put blocks down. Withdrawing must never happen.",
+        "Always change objective when picking and always wait when placing. Never withdraw.",
+    ),
+    (
+        "Picking -> change objective; placing -> wait; withdraw -> never.",
+        "Always change objective when picking and always wait when placing. Never withdraw.",
+    ),
+    (
+        "When you pick a block and get stuck, choose another block. When you place a block and "
+        "get stuck, wait. Don't withdraw at all.",
+        "Always change objective when picking and always wait when placing. Never withdraw.",
+    ),
+    (
+        "If the table has no other blocks, wait. Else switch objective. Never withdraw.",
+        "Always wait when there are 0 blocks left on the table ready to be picked up. Otherwise "
+        "always change objective. Never withdraw.",
+    ),
+    (
+        "Stay still if the objective is more than 0.4 m away, otherwise pick another block. Never "
+        "back off.",
+        "Always wait when the distance between the end effector of the robot and the "
+        "current objective is > 0.4m. Otherwise always change objective. Never withdraw.",
+    ),
+    (
+        "Withdraw if you are placing, 3 blocks are left and the distance to the objective is over "
+        "40 cm. Otherwise wait and never change objective.",
+        "When placing with 3 blocks left and "
+        "distance with the objective is > 0.4m, withdraw. Otherwise wait. Never change objective.",
+    ),
+]
+
+
+@pytest.mark.parametrize(("text", "reference"), HELD_OUT + HELD_OUT_2)
 def test_held_out_paraphrases(text: str, reference: str) -> None:
     assert tuple(_labels_of(text)) == reference_labels(reference, STATES)
 

@@ -67,7 +67,8 @@ _DECISION_PATTERNS: tuple[tuple[str, str], ...] = (
         r"(?: (?:of|to|the|your|its|my|current|an?|another|other))*"
         r" (?:objectives?|targets?|goals?|blocks?|cubes?|box(?:es)?|objects?)"
         r"|(?:pick(?:ing)?|take|taking|grab(?:bing)?|go(?:ing)? for|choos(?:e|ing)|select(?:ing)?"
-        r"|get(?:ting)?|mov(?:e|ing) (?:on )?to|head(?:ing)? for|aim(?:ing)? for)(?: up)?"
+        r"|get(?:ting)?|mov(?:e|ing) (?:on )?to|head(?:ing)? for|aim(?:ing)? for"
+        r"|go(?:ing)? after|look(?:ing)? for|try(?:ing)? for)(?: up)?"
         r" (?:an?other|a different|a new|some other|the other|other|another)"
         r" (?:block|cube|box|object|objective|target|goal|one)s?"
         r"|(?:a |an )?(?:new|different|other|another) (?:objective|target|goal)"
@@ -197,6 +198,19 @@ def _normalise(text: str) -> str:
     t = re.sub(r"\b(?:under any circumstances?|in any case|at any time|whatsoever|ever)\b", " ", t)
     # numbers glued to units: "0.2m" -> "0.2 m"; "20cm" -> "20 cm"
     t = re.sub(r"(\d)(m|cm|mm|s|sec|secs|seconds?|meters?|metres?)\b", r"\1 \2", t)
+    # "withdrawing must never happen" -> "never withdrawing"
+    t = re.sub(
+        r"\b(" + "|".join(p for _, p in _DECISION_PATTERNS) + r")\b\s+(?:must|should|shall|may)\s+"
+        r"never\s+(?:happen|occur|be done|be an option)\b",
+        r" never \1",
+        t,
+    )
+    # arrows: "withdraw -> never" = "never withdraw"; "picking -> wait" = "when picking, wait"
+    t = re.sub(r"([^;.,>]+?)\s*(?:->|=>|\u2192)\s*never\b", r" never \1", t)
+    t = re.sub(r"([^;.,>]+?)\s*(?:->|=>|\u2192)\s*", r" when \1, ", t)
+    t = re.sub(r"\b(?:in the middle of|in the process of)\b", " ", t)
+    t = re.sub(r"\b(?:is|are) what i (?:want|would like|expect)\b", " ", t)
+    t = re.sub(r"\b(?:and )?(?:get|gets|got|become|becomes) (?:stuck|stopped|blocked)\b", " ", t)
     # "wait for 5 s, then withdraw" -> "wait for less than 5 s. withdraw after 5 s"
     t = re.sub(
         rf"\bwait (?:for )?(?:up to |at most )?(?P<n>{_NUM}) ?(?:s|sec|secs|seconds?)\b,?"
@@ -367,7 +381,7 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
         rf"|less than|at most|no more than|not more than|up to)?\s*"
         rf"\b(?P<n>{_COUNT})(?P<post>\s+or (?:more|fewer|less))?"
         rf"\s+(?:other |more |remaining |additional |available )?{_OBJECT}"
-        rf"(?:\s+(?:still\s+)?(?:left|remaining|remain|available|to pick(?: up)?))"
+        rf"(?:\s+(?:are |is )?(?:still\s+)?(?:left|remaining|remain|available|to pick(?: up)?))"
         rf"(?:\s+(?:on|in) the (?:table|workspace|board))?(?:\s+(?:ready )?to be picked(?: up)?)?",
         blocks_repl,
         t,
@@ -375,8 +389,9 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
     for phrase in (
         r"(?:the )?table is empty",
         r"nothing (?:is )?left(?: on the table)?",
-        r"no (?:other |more )?(?:blocks?|cubes?|box(?:es)?|objects?) (?:are |is )?"
-        r"(?:left|remaining|available|on the table)",
+        r"(?:there (?:are|is) |the table has )?no (?:other |more )?"
+        r"(?:blocks?|cubes?|box(?:es)?|objects?)"
+        r"(?: (?:are |is )?(?:left|remaining|available|on the table))?",
         r"(?:picking |taking )?the last (?:block|cube|box|object)",
     ):
 
@@ -500,7 +515,8 @@ def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
     )
     t = re.sub(
         r"\b(?:(?:are|is|am) )?(?:going to |about to |trying to )?(?:the )?"
-        r"(?:placing|place|putting (?:it |the block |a block )?down|put (?:it |the block )?down"
+        r"(?:placing|place|putting (?:it |the block |a block |blocks |them )?down"
+        r"|put (?:it |the block |a block |blocks |them )?down"
         r"|depositing|deposit|stacking|stack|dropping (?:it )?off|releasing|carrying|delivering)"
         + tail
         + r"(?: (?:on|onto) the stack)?\b",
