@@ -273,3 +273,13 @@ def test_is_admissible_rejects_what_the_rules_reject() -> None:
     assert not C.is_admissible(GoToObject(7, (0.0, 0.0, 0.0), 0.0), OBJECTS, ROBOT, OBSTACLE, 0.1)
     assert not C.is_admissible(GoToPoint((0.5, 0.4, 0.35), 0.0), OBJECTS, ROBOT, OBSTACLE, 0.1)
     assert not C.is_admissible(Stay(ROBOT, 0.5), OBJECTS, ROBOT, OBSTACLE, 1.0)
+
+
+def test_scaling_by_si_alone_is_not_a_fallback() -> None:
+    si = 0.5
+    assert speed_scale(si) < 1.0
+    assert C.speed(si) == (speed_scale(si), None)
+    checked = C.intermediate_point((0.3, -0.1, 0.4), ROBOT, OBSTACLE, si)
+    assert checked.fallbacks == () and checked.command.speed_scale == speed_scale(si)
+    assert C.speed(np.float32(0.5))[0] == speed_scale(float(np.float32(0.5)))
+    assert C.speed("0.5")[1] is not None  # type: ignore[arg-type]

@@ -252,20 +252,24 @@ class Constraints:
 
     # -- Eq. 3.15 ---------------------------------------------------------------------
 
-    def speed(self, si: float, requested: float = 1.0) -> tuple[float, Fallback | None]:
-        """Eq. 3.15: the speed scale V_in = min(requested, m(SI)) in [0, 1].
+    def speed(self, si: float, requested: float | None = None) -> tuple[float, Fallback | None]:
+        """Eq. 3.15: the speed scale V_in = m(SI), or min(requested, m(SI)), in [0, 1].
 
         Args:
             si: the current Safety Index, in [0, 1].
-            requested: a speed scale asked for by someone else (e.g. a language result).
+            requested: a speed scale asked for by someone else (e.g. a language result);
+                ``None`` means "as fast as SI allows", which is not a fallback.
 
         Returns:
-            The scale, and a :class:`Fallback` when the request was lowered or the state was
-            invalid (``None`` otherwise). Never raises on values.
+            The scale, and a :class:`Fallback` when a request was lowered to m(SI)
+            (``Rule.SPEED_LIMIT``) or the state was invalid (``Rule.INVALID_STATE``, scale
+            0), else ``None``. Never raises on values.
         """
         allowed = self.allowed_speed(si)
         if allowed is None:
             return 0.0, Fallback(Rule.INVALID_STATE, si, 0.0, "SI is not a finite number: stop")
+        if requested is None:
+            return allowed, None
         try:
             want = float(requested)
         except (TypeError, ValueError):
@@ -279,12 +283,16 @@ class Constraints:
 
     def allowed_speed(self, si: object) -> float | None:
         """m(SI) clamped to [0, 1]; ``None`` when SI or m(SI) is not a finite number."""
-        if isinstance(si, bool) or not isinstance(si, (int, float)):
-            return None
-        if not math.isfinite(si):
+        if isinstance(si, (bool, str, bytes)):
             return None
         try:
-            scale = float(self.speed_scale_fn(float(si)))
+            value = float(si)  # type: ignore[arg-type]
+        except (TypeError, ValueError, OverflowError):
+            return None
+        if not math.isfinite(value):
+            return None
+        try:
+            scale = float(self.speed_scale_fn(value))
         except (ArithmeticError, ValueError, TypeError):
             return None
         if not math.isfinite(scale):
