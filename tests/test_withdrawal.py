@@ -350,3 +350,26 @@ def test_plan_withdrawal_dispatches_the_three_methods() -> None:
     unknown = plan_withdrawal("teleport", SCENE, C, 1.0)
     assert unknown.command == GoToParking(DEFAULT_PARKING, 1.0)
     assert "teleport" in unknown.fallbacks[0].detail
+
+
+def _run(w: VirtualForceWithdrawal, q: np.ndarray, human: np.ndarray) -> np.ndarray:
+    for _ in range(5000):
+        step = w.step(q, human, dt=0.002)
+        if step.finished:
+            break
+        q = step.q
+    return ARM.tcp_position(q)
+
+
+def test_withdraw_on_my_left_moves_towards_minus_y_as_in_fig_3_8() -> None:
+    """Fig. 3.8: with "Withdraw on my left" the modified and full methods end at lower y."""
+    original = _run(VirtualForceWithdrawal(ARM), Q0.copy(), HUMAN)
+    left = WithdrawRequest(moves=(SpatialMove(direction="left", distance_m=0.3),))
+    checked = modified_withdrawal_intent(left, SCENE, C, 1.0)
+    assert isinstance(checked.command, GoToParking) and checked.command.moved
+    w = VirtualForceWithdrawal(ARM)
+    w.apply(checked)
+    modified = _run(w, Q0.copy(), HUMAN)
+    assert modified[1] < original[1] - 0.05
+    full = full_llm_withdrawal(ScriptedLLM(["[x: 0.35, y: -0.2, z: 0.4]"]), "left", SCENE, C, 1.0)
+    assert isinstance(full.command, GoToPoint) and full.command.point[1] < original[1]
