@@ -31,6 +31,7 @@ from gptally.decision import (
     load_suite,
     reference_labels,
     should_redecide,
+    thesis_emergent_answers,
 )
 from gptally.decision.states import BAND_DISTANCES, USER_POSITION, band_of
 from gptally.errors import ConfigError, InvalidInputError
@@ -171,6 +172,21 @@ def test_context_rules_on_hand_checked_states() -> None:
     assert by_index[7] is D  # picking, middle, layout 3: no block left
     assert by_index[15] is W  # placing, close: wait
     assert by_index[21] is D  # placing, far: stick to the objective, withdraw
+
+
+def test_context_rules_against_gpt4_without_condition() -> None:
+    """Table 5.6: GPT-4 with no condition. gptally's context rules agree in 22 of 24 states;
+    the two others are picking in Layout 2 (middle and long band), where GPT-4 changed
+    objective although the only other block is farther than the objective -- Prompt 3's rule
+    says switching helps when the other box is *closer*."""
+    table = {t.table: t for t in thesis_emergent_answers()}
+    assert set(table) == {"5.6", "5.7", "5.8"}
+    gpt4 = table["5.6"].answers
+    assert len(gpt4) == 24 and table["5.6"].condition == ""
+    ours = [decide_by_context(s.context) for s in STATES]
+    differ = [s.index for s, a, b in zip(STATES, ours, gpt4, strict=True) if a != b]
+    assert differ == [6, 10]
+    assert all(gpt4[i - 1] is C and ours[i - 1] is D for i in differ)
 
 
 # --------------------------------------------------------------------------- reference
