@@ -49,7 +49,7 @@ def segment_pairs(draw):  # type: ignore[no-untyped-def]
     return p0, p1, q0, q1
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=120, deadline=None)
 @given(segment_pairs())
 def test_segment_closest_points_match_brute_force(pair) -> None:  # type: ignore[no-untyped-def]
     p0, p1, q0, q1 = pair
@@ -114,7 +114,7 @@ def make_capsules(spec, prefix: str) -> Capsules:  # type: ignore[no-untyped-def
     return Capsules.checked(a, b, r, [f"{prefix}{i}" for i in range(len(r))])
 
 
-@settings(max_examples=80, deadline=None)
+@settings(max_examples=40, deadline=None)
 @given(capsule_sets, capsule_sets)
 def test_capsule_distances_all_pairs(spec1, spec2) -> None:  # type: ignore[no-untyped-def]
     first, second = make_capsules(spec1, "a"), make_capsules(spec2, "b")

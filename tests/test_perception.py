@@ -455,6 +455,13 @@ def test_scripted_doubles_follow_their_protocols() -> None:
         estimator.estimate(image)
 
 
+def test_detected_object_compares_by_value() -> None:
+    one = DetectedObject("cube", np.array([0.4, 0.0, 0.02]), 0.9)
+    assert one == DetectedObject("cube", [0.4, 0.0, 0.02], 0.9)  # type: ignore[arg-type]
+    assert one != DetectedObject("cube", np.array([0.4, 0.1, 0.02]), 0.9)
+    assert len({one, DetectedObject("cube", np.array([0.4, 0.0, 0.02]), 0.9)}) == 1
+
+
 def test_detected_object_is_validated() -> None:
     with pytest.raises(InvalidInputError, match="position"):
         DetectedObject("cube", np.array([np.nan, 0, 0]))

@@ -138,7 +138,7 @@ def torso_centre(
     return np.asarray(0.5 * (pair.point_first + pair.point_second), dtype=np.float64)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class HumanAvatar:
     """The avatar of one keypoint frame, in the robot base frame.
 

@@ -94,7 +94,7 @@ class PinholeIntrinsics:
             )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CameraExtrinsics:
     """Pose of the camera's optical frame in the robot base frame.
 

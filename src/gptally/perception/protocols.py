@@ -35,7 +35,7 @@ FloatArray = NDArray[np.float64]
 T = TypeVar("T")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DetectedObject:
     """One labelled object found in an image.
 
@@ -56,6 +56,18 @@ class DetectedObject:
         if not 0.0 <= float(self.score) <= 1.0:
             raise InvalidInputError("score", self.score, "must lie in [0, 1]")
         object.__setattr__(self, "position", position)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, DetectedObject):
+            return NotImplemented
+        return (
+            self.label == other.label
+            and self.score == other.score
+            and bool(np.array_equal(self.position, other.position))
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.label, self.score, self.position.tobytes()))
 
 
 @runtime_checkable
