@@ -1,0 +1,101 @@
+"""The evaluation harness: the thesis's language experiments, rerun with any model.
+
+* :func:`evaluate_gpt_factor` -- GPT_f against the user study, Table 5.1 (RMSE).
+* :func:`evaluate_emergent` -- the decision module's emergent properties, Tables 5.6-5.8.
+* :func:`evaluate_objective` -- the change of objective, Table 5.9 (Eq. 5.1).
+* :func:`evaluate_thesis` -- several suites x several backends, with failures recorded.
+* :func:`write_report` -- JSON plus a Markdown table beside the thesis's numbers.
+
+The balanced accuracy of Table 5.5 is :func:`gptally.decision.evaluate_decider`
+(``gptally eval decision``). Every function takes ``llm=None`` (the offline interpreter, no
+network) or any :class:`gptally.llm.LLM`; ``gptally.llm.llm_from_spec("replay:thesis")``
+answers with the GPT-4 answers the thesis prints, so the harness reproduces the thesis's
+own figures offline.
+
+Example:
+    >>> from gptally.eval import evaluate_gpt_factor
+    >>> from gptally.llm import llm_from_spec
+    >>> round(evaluate_gpt_factor(llm_from_spec("replay:thesis")).rmse, 3)
+    0.141
+"""
+
+from gptally.eval.backend import (
+    ResolvedLLM,
+    UnavailableLLM,
+    UnavailableLLMError,
+    llm_label,
+    resolve_llm,
+)
+from gptally.eval.emergent import (
+    DeciderKind,
+    EmergentAnswer,
+    EmergentReport,
+    EmergentRun,
+    evaluate_emergent,
+    make_decider,
+)
+from gptally.eval.gpt_factor import (
+    GptFactorItem,
+    GptFactorReport,
+    GptFactorRow,
+    evaluate_gpt_factor,
+    gpt_factor_items,
+    load_prompts,
+)
+from gptally.eval.objective import (
+    ObjectiveMethod,
+    ObjectiveReport,
+    ObjectiveRow,
+    evaluate_objective,
+    objective_scene,
+)
+from gptally.eval.report import Report, markdown_table, write_report
+from gptally.eval.runner import DEFAULT_CONCURRENCY, Progress, run_items
+from gptally.eval.suite import SUITES, SuiteFailure, ThesisRun, evaluate_thesis
+from gptally.eval.thesis_data import (
+    EMERGENT_RUNS,
+    emergent_tables,
+    objective_table,
+    table_5_1,
+    table_5_1_reported_rmse,
+)
+
+__all__ = [
+    "DEFAULT_CONCURRENCY",
+    "EMERGENT_RUNS",
+    "SUITES",
+    "DeciderKind",
+    "EmergentAnswer",
+    "EmergentReport",
+    "EmergentRun",
+    "GptFactorItem",
+    "GptFactorReport",
+    "GptFactorRow",
+    "ObjectiveMethod",
+    "ObjectiveReport",
+    "ObjectiveRow",
+    "Progress",
+    "Report",
+    "ResolvedLLM",
+    "SuiteFailure",
+    "ThesisRun",
+    "UnavailableLLM",
+    "UnavailableLLMError",
+    "emergent_tables",
+    "evaluate_emergent",
+    "evaluate_gpt_factor",
+    "evaluate_objective",
+    "evaluate_thesis",
+    "gpt_factor_items",
+    "llm_label",
+    "load_prompts",
+    "make_decider",
+    "markdown_table",
+    "objective_scene",
+    "objective_table",
+    "resolve_llm",
+    "run_items",
+    "table_5_1",
+    "table_5_1_reported_rmse",
+    "write_report",
+]

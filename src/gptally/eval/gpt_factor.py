@@ -1,0 +1,353 @@
+"""GPT_f against the user study: Table 5.1 (Section 5.1.1).
+
+Each utterance goes through :func:`gptally.language.estimate_gpt_factor_detailed` --
+Prompt 2 (Appendix 8.2) and its strict ``[x]`` parser with a model, the offline
+interpreter without one -- and the predictions are compared with the user study's means
+by the root mean square error. The thesis reports RMSE = 0.144 for GPT-4; the twelve
+GPT-4 values and means as printed in Table 5.1 give 0.141 (the printed means are rounded
+to two decimals).
+
+*No answer*: when the model fails (connection, timeout, HTTP error, a replay transcript
+without this request) or answers something the parser rejects, the language layer falls
+back to the offline interpreter (``source="fallback"``). The evaluation measures the
+model, so such a row has ``predicted = None``, is counted in ``no_answer`` and is left out
+of the RMSE (the offline value is kept as ``fallback`` for information). It is never
+scored as a correct answer.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gptally.errors import ConfigError
+from gptally.eval.backend import llm_label
+from gptally.eval.report import fmt, markdown_table, rmse
+from gptally.eval.runner import DEFAULT_CONCURRENCY, Progress, run_items
+from gptally.eval.thesis_data import table_5_1, table_5_1_reported_rmse
+from gptally.language import GptFactorEstimate, estimate_gpt_factor_detailed
+from gptally.llm.base import LLM
+
+__all__ = [
+    "GptFactorItem",
+    "GptFactorReport",
+    "GptFactorRow",
+    "evaluate_gpt_factor",
+    "gpt_factor_items",
+    "load_prompts",
+    "run_gpt_factor_item",
+]
+
+_KEYS = {"prompt", "user_mean", "user_std", "id", "gpt4"}
+
+
+@dataclass(frozen=True)
+class GptFactorItem:
+    """One utterance to rate.
+
+    Attributes:
+        prompt: the user's words.
+        user_mean: the user study's mean GPT_f (None: no reference).
+        user_std: its standard deviation (None: unknown).
+        gpt4: GPT-4's GPT_f in the thesis (None: not in Table 5.1).
+        id: a short label (``"P1"``; default the 1-based position).
+    """
+
+    prompt: str
+    user_mean: float | None = None
+    user_std: float | None = None
+    gpt4: float | None = None
+    id: str = ""
+
+
+@dataclass(frozen=True)
+class GptFactorRow:
+    """The estimate for one item.
+
+    Attributes:
+        item: the utterance and its references.
+        predicted: the model's GPT_f (the offline interpreter's without a model); None
+            for no answer.
+        source: ``"llm"``, ``"offline"`` or ``"fallback"`` (no answer).
+        raw_text: the model's raw answer.
+        latency_s: time of the estimate [s].
+        reason: the language layer's one-line explanation.
+        fallback: the offline value used by the language layer when there was no answer.
+    """
+
+    item: GptFactorItem
+    predicted: float | None
+    source: str
+    raw_text: str | None
+    latency_s: float
+    reason: str
+    fallback: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dictionary."""
+        return {
+            "id": self.item.id,
+            "prompt": self.item.prompt,
+            "predicted": self.predicted,
+            "user_mean": self.item.user_mean,
+            "user_std": self.item.user_std,
+            "thesis_gpt4": self.item.gpt4,
+            "source": self.source,
+            "raw_text": self.raw_text,
+            "latency_s": self.latency_s,
+            "reason": self.reason,
+        }
+
+
+@dataclass(frozen=True)
+class GptFactorReport:
+    """Table 5.1 (or your prompts) rated by one backend.
+
+    Attributes:
+        llm: the backend's name (``"offline"``, ``"replay:thesis.jsonl"``, ...).
+        rows: one per item, in order.
+        elapsed_s: wall time of the run [s].
+        suite: ``"gpt-factor"``.
+    """
+
+    llm: str
+    rows: tuple[GptFactorRow, ...]
+    elapsed_s: float = 0.0
+    suite: str = field(default="gpt-factor")
+
+    @property
+    def no_answer(self) -> int:
+        """Rows without a prediction."""
+        return sum(r.predicted is None for r in self.rows)
+
+    @property
+    def answered(self) -> int:
+        """Rows with a prediction."""
+        return len(self.rows) - self.no_answer
+
+    @property
+    def rmse(self) -> float | None:
+        """RMSE of the predictions against the user means (answered rows with a mean)."""
+        return rmse(
+            [
+                (r.predicted, r.item.user_mean)
+                for r in self.rows
+                if r.predicted is not None and r.item.user_mean is not None
+            ]
+        )
+
+    @property
+    def thesis_rmse(self) -> float | None:
+        """RMSE of the thesis's GPT-4 column against the user means, on the same items."""
+        return rmse(
+            [
+                (r.item.gpt4, r.item.user_mean)
+                for r in self.rows
+                if r.item.gpt4 is not None and r.item.user_mean is not None
+            ]
+        )
+
+    @property
+    def agreement_with_gpt4(self) -> float | None:
+        """RMSE of the predictions against the thesis's GPT-4 column (answered rows)."""
+        return rmse(
+            [
+                (r.predicted, r.item.gpt4)
+                for r in self.rows
+                if r.predicted is not None and r.item.gpt4 is not None
+            ]
+        )
+
+    @property
+    def has_means(self) -> bool:
+        """True when at least one item has a user mean."""
+        return any(r.item.user_mean is not None for r in self.rows)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"suite", "llm", "rmse", "rows", ...}`` (``rmse`` only when means are given)."""
+        out: dict[str, Any] = {"suite": self.suite, "llm": self.llm}
+        if self.has_means:
+            out["rmse"] = self.rmse
+        out["rows"] = [r.to_dict() for r in self.rows]
+        out["answered"] = self.answered
+        out["no_answer"] = self.no_answer
+        out["elapsed_s"] = self.elapsed_s
+        if any(r.item.gpt4 is not None for r in self.rows):
+            out["rmse_vs_thesis_gpt4"] = self.agreement_with_gpt4
+            out["thesis"] = {
+                "rmse_reported": table_5_1_reported_rmse(),
+                "rmse_from_table": self.thesis_rmse,
+            }
+        return out
+
+    def markdown(self) -> str:
+        """Predictions beside GPT-4's and the users', then the RMSEs."""
+        header = ["", "prompt", f"gptally ({self.llm})", "GPT-4 (thesis)", "user mean", "std"]
+        rows = [
+            [
+                r.item.id,
+                r.item.prompt,
+                fmt(r.predicted) if r.predicted is not None else "no answer",
+                fmt(r.item.gpt4),
+                fmt(r.item.user_mean),
+                fmt(r.item.user_std),
+            ]
+            for r in self.rows
+        ]
+        lines = [f"## GPT_f against the user study (Table 5.1) — {self.llm}", ""]
+        lines.append(markdown_table(header, rows))
+        lines.append("")
+        if self.has_means:
+            lines.append(
+                f"RMSE against the user means: gptally **{fmt(self.rmse, 3)}** "
+                f"({self.answered} of {len(self.rows)} answered)"
+                + (
+                    f"; GPT-4 {fmt(self.thesis_rmse, 3)} from the printed table, "
+                    f"{table_5_1_reported_rmse():.3f} reported in Section 5.1.1."
+                    if self.thesis_rmse is not None
+                    else "."
+                )
+            )
+        if self.no_answer:
+            lines.append(f"\n{self.no_answer} prompt(s) gave no answer (not scored).")
+        return "\n".join(lines)
+
+
+def gpt_factor_items() -> tuple[GptFactorItem, ...]:
+    """The twelve utterances of Table 5.1 with GPT-4's answers and the user study."""
+    return tuple(
+        GptFactorItem(r.prompt, r.user_mean, r.user_std, r.gpt4, r.id) for r in table_5_1()
+    )
+
+
+def _number(value: Any, where: str) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} must be a number, got {value!r}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise ConfigError(f"{where} must be finite, got {value!r}")
+    return number
+
+
+def load_prompts(source: str | Path | Sequence[Any]) -> tuple[GptFactorItem, ...]:
+    """Items from a JSON file (or its decoded list): ``[{"prompt": ..., "user_mean": ...}]``.
+
+    ``user_mean`` is optional; ``user_std``, ``gpt4`` (a reference model's value) and
+    ``id`` are accepted too.
+
+    Raises:
+        ConfigError: unreadable file, invalid JSON, not a list of such objects, unknown keys.
+    """
+    if isinstance(source, (str, Path)):
+        path = Path(source)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError as error:
+            raise ConfigError(f"prompts file {path} not found") from error
+        except (OSError, UnicodeDecodeError) as error:
+            raise ConfigError(f"cannot read prompts file {path}: {error}") from error
+        except ValueError as error:
+            raise ConfigError(f"prompts file {path} is not valid JSON: {error}") from error
+        name = str(path)
+    else:
+        data, name = source, "prompts"
+    if not isinstance(data, list) or not data:
+        raise ConfigError(f'{name}: expected a non-empty JSON list of {{"prompt": ...}} objects')
+    items = []
+    for k, entry in enumerate(data, start=1):
+        where = f"{name}[{k - 1}]"
+        if not isinstance(entry, dict) or not isinstance(entry.get("prompt"), str):
+            raise ConfigError(f'{where}: expected an object with a "prompt" string')
+        unknown = sorted(set(entry) - _KEYS)
+        if unknown:
+            raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}")
+        items.append(
+            GptFactorItem(
+                prompt=entry["prompt"],
+                user_mean=_number(entry.get("user_mean"), f"{where}.user_mean"),
+                user_std=_number(entry.get("user_std"), f"{where}.user_std"),
+                gpt4=_number(entry.get("gpt4"), f"{where}.gpt4"),
+                id=str(entry.get("id", f"P{k}")),
+            )
+        )
+    return tuple(items)
+
+
+def run_gpt_factor_item(item: GptFactorItem, llm: LLM | None) -> GptFactorRow:
+    """Rate one item (the exact request the harness sends; never raises for the model)."""
+    estimate: GptFactorEstimate = estimate_gpt_factor_detailed(item.prompt, llm)
+    if estimate.source == "fallback":
+        return GptFactorRow(
+            item,
+            None,
+            estimate.source,
+            estimate.raw_text,
+            estimate.latency_s,
+            estimate.reason,
+            fallback=estimate.gpt_factor,
+        )
+    return GptFactorRow(
+        item,
+        estimate.gpt_factor,
+        estimate.source,
+        estimate.raw_text,
+        estimate.latency_s,
+        estimate.reason,
+    )
+
+
+def evaluate_gpt_factor(
+    llm: LLM | None = None,
+    prompts: Sequence[GptFactorItem] | str | Path | Sequence[dict[str, Any]] | None = None,
+    *,
+    concurrency: int = DEFAULT_CONCURRENCY,
+    progress: Progress | bool = False,
+) -> GptFactorReport:
+    """Rate Table 5.1's utterances (or ``prompts``) with ``llm`` and score them (RMSE).
+
+    Args:
+        llm: a model; None for the offline interpreter.
+        prompts: items, a JSON file, or a decoded list (see :func:`load_prompts`);
+            default Table 5.1.
+        concurrency: requests in flight at most.
+        progress: a :class:`Progress`, or True for a bar on stderr.
+
+    Returns:
+        The report; ``report.rmse`` is None when no answered item has a user mean.
+
+    Example:
+        >>> report = evaluate_gpt_factor()  # offline interpreter
+        >>> len(report.rows), report.no_answer
+        (12, 0)
+    """
+    import sys
+    import time
+
+    if prompts is None:
+        items: tuple[GptFactorItem, ...] = gpt_factor_items()
+    elif isinstance(prompts, (str, Path)):
+        items = load_prompts(prompts)
+    elif all(isinstance(p, GptFactorItem) for p in prompts):
+        items = tuple(p for p in prompts if isinstance(p, GptFactorItem))
+    else:
+        items = load_prompts(prompts)
+    bar = (
+        Progress("gpt-factor", len(items), stream=sys.stderr)
+        if progress is True
+        else (progress if isinstance(progress, Progress) else None)
+    )
+    start = time.perf_counter()
+    rows = run_items(
+        items,
+        lambda item: run_gpt_factor_item(item, llm),
+        concurrency=concurrency,
+        progress=bar,
+        failed=lambda row: row.predicted is None,
+    )
+    return GptFactorReport(llm_label(llm), tuple(rows), time.perf_counter() - start)

@@ -1,0 +1,127 @@
+"""Running an evaluation's requests concurrently, with a limit and a progress bar.
+
+Every suite is a list of independent *items* (one prompt, one decision state) and one
+function ``item -> result`` that never raises for a model's failure (a failure is *no
+answer* in the result). :func:`run_items` calls that function for every item in a thread
+pool of at most ``concurrency`` workers -- the limit on requests in flight -- and returns
+the results in the items' order, whatever order they finished in. The backends'
+blocking ``complete`` is thread-safe (the OpenAI-compatible backend shares one
+``httpx.Client``), so threads overlap the model's latency like ``asyncio`` would, and the
+same code path serves deciders and objective choosers that only have a blocking API.
+
+A :class:`Progress` bar is drawn on stderr (``\\r``-updated on a terminal, a single
+summary line otherwise), so stdout stays clean for ``--json``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import TextIO, TypeVar
+
+from gptally.errors import InvalidInputError
+
+__all__ = ["DEFAULT_CONCURRENCY", "Progress", "run_items"]
+
+#: Requests in flight at most, by default.
+DEFAULT_CONCURRENCY = 4
+
+ItemT = TypeVar("ItemT")
+ResultT = TypeVar("ResultT")
+
+
+class Progress:
+    """A progress bar on a text stream (stderr by default).
+
+    Args:
+        label: what is being run (``"gpt-factor"``).
+        total: number of items.
+        stream: where to draw (default ``sys.stderr``); None draws nothing.
+        width: characters of the bar.
+    """
+
+    def __init__(
+        self, label: str, total: int, *, stream: TextIO | None = None, width: int = 24
+    ) -> None:
+        self.label = label
+        self.total = max(int(total), 0)
+        self.stream = stream
+        self.width = width
+        self.done = 0
+        self.failed = 0
+        self._start = time.perf_counter()
+        self._lock = threading.Lock()
+        self._tty = bool(stream is not None and getattr(stream, "isatty", lambda: False)())
+
+    def advance(self, *, failed: bool = False) -> None:
+        """Count one finished item (``failed``: it gave no answer)."""
+        with self._lock:
+            self.done += 1
+            self.failed += int(failed)
+            if self._tty:
+                self._draw("\r")
+
+    def close(self) -> None:
+        """Draw the final state and end the line."""
+        if self.stream is None:
+            return
+        with self._lock:
+            self._draw("\r" if self._tty else "")
+            self.stream.write("\n")
+            self.stream.flush()
+
+    def _draw(self, prefix: str) -> None:
+        assert self.stream is not None
+        filled = self.width if self.total == 0 else self.width * self.done // self.total
+        bar = "#" * filled + "." * (self.width - filled)
+        elapsed = time.perf_counter() - self._start
+        failed = f", {self.failed} no answer" if self.failed else ""
+        self.stream.write(
+            f"{prefix}{self.label} [{bar}] {self.done}/{self.total}{failed} {elapsed:.1f} s"
+        )
+        self.stream.flush()
+
+
+def run_items(
+    items: Sequence[ItemT],
+    function: Callable[[ItemT], ResultT],
+    *,
+    concurrency: int = DEFAULT_CONCURRENCY,
+    progress: Progress | None = None,
+    failed: Callable[[ResultT], bool] | None = None,
+) -> list[ResultT]:
+    """``[function(item) for item in items]``, at most ``concurrency`` at a time.
+
+    Args:
+        items: the work.
+        function: one item to one result; should not raise (an exception propagates and
+            aborts the run, which is reserved for the caller's own bugs).
+        concurrency: workers in the pool (>= 1); 1 runs in the calling thread.
+        progress: advanced once per finished item.
+        failed: tells the progress bar which results are *no answer*.
+
+    Returns:
+        The results, in the order of ``items``.
+
+    Raises:
+        InvalidInputError: ``concurrency`` < 1.
+    """
+    if isinstance(concurrency, bool) or not isinstance(concurrency, int) or concurrency < 1:
+        raise InvalidInputError("concurrency", concurrency, "expected an integer >= 1")
+
+    def one(item: ItemT) -> ResultT:
+        result = function(item)
+        if progress is not None:
+            progress.advance(failed=failed(result) if failed is not None else False)
+        return result
+
+    try:
+        if concurrency == 1 or len(items) <= 1:
+            return [one(item) for item in items]
+        with ThreadPoolExecutor(max_workers=min(concurrency, len(items))) as pool:
+            return list(pool.map(one, items))
+    finally:
+        if progress is not None:
+            progress.close()
