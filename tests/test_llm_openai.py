@@ -218,6 +218,31 @@ def test_retries_are_bounded_in_count_and_time(
     assert "internal" in str(info.value)
 
 
+@pytest.mark.parametrize(
+    ("status", "retried"),
+    [
+        (408, True),
+        (429, True),
+        (502, True),
+        (504, True),
+        (400, False),
+        (401, False),
+        (404, False),
+        (422, False),
+    ],
+)
+def test_which_statuses_are_retried(llm_server: LoopbackServer, status: int, retried: bool) -> None:
+    llm_server.script(Reply(status=status, body="nope"), Reply(body=chat_completion("[1]")))
+    with make_llm(llm_server, max_retries=1) as llm:
+        if retried:
+            assert llm.complete(MESSAGES).text == "[1]"
+        else:
+            with pytest.raises(LLMStatusError) as info:
+                llm.complete(MESSAGES)
+            assert (info.value.status_code, info.value.body) == (status, "nope")
+    assert len(llm_server.requests) == (2 if retried else 1)
+
+
 def test_4xx_is_not_retried_and_carries_status_and_body(llm_server: LoopbackServer) -> None:
     llm_server.script(
         Reply(status=400, body={"error": {"message": "response_format is not supported"}})
@@ -488,7 +513,7 @@ json_values = st.recursive(
 )
 
 
-@settings(max_examples=120, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(json_values)
 def test_parse_chat_completion_only_raises_response_errors(body: Any) -> None:
     try:

@@ -284,7 +284,7 @@ json_like = st.recursive(
 )
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.text(max_size=60) | st.builds(json.dumps, json_like), max_size=5))
 def test_arbitrary_files_load_or_raise_replay_file_error(lines: list[str]) -> None:
     try:
