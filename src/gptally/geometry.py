@@ -28,12 +28,15 @@ from gptally._checks import finite_vectors
 from gptally.errors import InvalidInputError
 
 __all__ = [
+    "AxisClosestPoints",
     "CapsuleDistances",
     "Capsules",
     "PreparedCapsules",
     "SegmentClosestPoints",
+    "axis_closest_points",
     "capsule_distances",
     "closest_points_segments",
+    "fallback_normal",
     "segment_parameters",
 ]
 
@@ -333,23 +336,34 @@ class PreparedCapsules:
         return len(self.capsules)
 
 
-def capsule_distances(
+class AxisClosestPoints(NamedTuple):
+    """Closest points between the axes of every pair of two capsule sets (``n x m``).
+
+    Attributes:
+        s: parameter along the first capsule's axis (0 at ``a``, 1 at ``b``), ``(n, m)``.
+        t: parameter along the second capsule's axis, ``(n, m)``.
+        point_first: closest point on the first axis, ``(n, m, 3)`` [m].
+        point_second: closest point on the second axis, ``(n, m, 3)`` [m].
+        difference: ``point_second - point_first``, ``(n, m, 3)`` [m].
+        distance: axis-to-axis distance ``|difference|``, ``(n, m)`` [m].
+    """
+
+    s: FloatArray
+    t: FloatArray
+    point_first: FloatArray
+    point_second: FloatArray
+    difference: FloatArray
+    distance: FloatArray
+
+
+def axis_closest_points(
     first: Capsules, second: Capsules | PreparedCapsules
-) -> CapsuleDistances:
-    """Distances, witness points and normals for all pairs of two capsule sets.
+) -> AxisClosestPoints:
+    """Closest points between the axis segments of all pairs of two capsule sets.
 
-    The inputs are trusted (no validation: this is the control loop's hot path); build
-    external data with :meth:`Capsules.checked`. Dot products come from one matrix product
-    of the stacked end points, so the cost is a fixed number of small numpy operations
-    for the sizes of an arm and an avatar (about 30 operations). Pass the second set as
-    :class:`PreparedCapsules` when it is reused across calls.
-
-    Args:
-        first: ``n`` capsules (e.g. the arm's links).
-        second: ``m`` capsules (e.g. the avatar's parts), plain or prepared.
-
-    Returns:
-        The :class:`CapsuleDistances` of all ``n x m`` pairs.
+    This is the shared first half of :func:`capsule_distances` (surface distance = axis
+    distance - both radii); callers that only need some pairs' witnesses (e.g. the closest
+    pair) select them from here. Inputs are trusted, as in :func:`capsule_distances`.
     """
     other = second if isinstance(second, PreparedCapsules) else PreparedCapsules.from_capsules(
         second
@@ -374,14 +388,34 @@ def capsule_distances(
     q += other.capsules.a[None, :, :]
     diff = q - p
     axis = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    return AxisClosestPoints(s, t, p, q, diff, axis)
+
+
+def capsule_distances(
+    first: Capsules, second: Capsules | PreparedCapsules
+) -> CapsuleDistances:
+    """Distances, witness points and normals for all pairs of two capsule sets.
+
+    The inputs are trusted (no validation: this is the control loop's hot path); build
+    external data with :meth:`Capsules.checked`. Dot products come from one matrix product
+    of the stacked end points, so the cost is a fixed number of small numpy operations
+    for the sizes of an arm and an avatar (about 40 operations). Pass the second set as
+    :class:`PreparedCapsules` when it is reused across calls.
+
+    Args:
+        first: ``n`` capsules (e.g. the arm's links).
+        second: ``m`` capsules (e.g. the avatar's parts), plain or prepared.
+
+    Returns:
+        The :class:`CapsuleDistances` of all ``n x m`` pairs.
+    """
+    other = second if isinstance(second, PreparedCapsules) else PreparedCapsules.from_capsules(
+        second
+    )
+    s, t, p, q, diff, axis = axis_closest_points(first, other)
     if axis.min() < _NORMAL_EPS:
         small = axis < _NORMAL_EPS
-        centre = other.centre[None, :, :] - 0.5 * (first.a + first.b)[:, None, :]
-        fallback = np.where(
-            (np.linalg.norm(centre, axis=-1) < _NORMAL_EPS)[..., None],
-            np.array([0.0, 0.0, 1.0]),
-            centre,
-        )
+        fallback = fallback_normal(first, other)
         diff = np.where(small[..., None], fallback, diff)
         normal = diff / np.linalg.norm(diff, axis=-1)[..., None]
     else:
@@ -389,8 +423,8 @@ def capsule_distances(
     R1 = first.radius[:, None]
     signed = axis - R1
     signed -= other.radius_row
-    p += R1[:, :, None] * normal
-    q -= other.radius_row[:, :, None] * normal
+    p = p + R1[:, :, None] * normal
+    q = q - other.radius_row[:, :, None] * normal
     return CapsuleDistances(
         distance=np.maximum(signed, 0.0),
         signed_distance=signed,
@@ -399,4 +433,18 @@ def capsule_distances(
         normal=normal,
         s=s,
         t=t,
+    )
+
+
+def fallback_normal(first: Capsules, second: PreparedCapsules) -> FloatArray:
+    """Normals for pairs whose axes touch, ``(n, m, 3)`` (not normalised).
+
+    The direction from the first capsule's centre to the second's, or +z where the centres
+    coincide too.
+    """
+    centre = second.centre[None, :, :] - 0.5 * (first.a + first.b)[:, None, :]
+    return np.where(
+        (np.linalg.norm(centre, axis=-1) < _NORMAL_EPS)[..., None],
+        np.array([0.0, 0.0, 1.0]),
+        centre,
     )
