@@ -313,3 +313,8 @@ def test_broken_objects_are_not_offered_to_the_model() -> None:
     beyond = check_objective_answer("[3]", scene, C, 0.95)
     assert beyond.command == Stay(EE) and beyond.rules == (Rule.OBJECT_NOT_REMAINING,)
     assert beyond.fallbacks[0].rejected == "box3"
+    named = choose_objective_intent(query(index=2), scene, C, 0.95)  # numbered like Prompt 6
+    assert named.command == GoToObject(2, objects[2], speed_scale(0.95))
+    assert choose_objective_intent(query(index=3), scene, C, 0.95).rules == (
+        Rule.OBJECT_NOT_REMAINING,
+    )

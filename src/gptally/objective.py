@@ -147,11 +147,18 @@ def resolve_object_query(
         corridor: half-width of the "between the user and the robot" corridor [m].
 
     Returns:
-        The chosen block (0-based) or ``None`` with the reason. An explicit box number is
-        returned as given (minus one); Eq. 3.12 checks it afterwards.
+        The chosen block (0-based index into ``scene.objects``) or ``None`` with the
+        reason. An explicit box number counts like Prompt 6's ``box{k}``: the k-th real
+        object (:meth:`ObjectiveScene.listed`).
     """
-    if query.index is not None and not query.criteria:
-        return Resolution(query.index - 1, (query.index - 1,))
+    listed = scene.listed()
+    named: int | None = None
+    if query.index is not None:
+        if not 1 <= query.index <= len(listed):
+            return Resolution(None, (), f"box{query.index} is not a remaining object")
+        named = listed[query.index - 1]
+        if not query.criteria:
+            return Resolution(named, (named,))
     points = [safe_point(p) for p in scene.objects]
     candidates = [i for i, p in enumerate(points) if p is not None]
     if not candidates:
@@ -184,8 +191,7 @@ def resolve_object_query(
             ]
     if not candidates:
         return Resolution(None, (), "no remaining object meets the query")
-    if query.index is not None:  # a named box must also meet the criteria said with it
-        named = query.index - 1
+    if named is not None:  # a named box must also meet the criteria said with it
         if named in candidates:
             return Resolution(named, (named,))
         return Resolution(None, (), f"box{query.index} does not meet the query")
@@ -263,6 +269,9 @@ def choose_objective_intent(
         return constraints.object_choice(
             None, scene.objects, scene.robot_position, si, no_answer_reason="no query"
         )
+    index = getattr(query, "index", None)
+    if isinstance(index, int) and not 1 <= index <= len(scene.listed()):
+        return _not_listed(index, scene, None)  # Eq. 3.12: a box that is not there
     try:
         resolution = resolve_object_query(query, scene)
     except Exception as error:  # a malformed query object must not reach the arm
@@ -323,14 +332,19 @@ def check_objective_answer(
     if 1 <= number <= len(listed):
         index = listed[number - 1]
         return constraints.object_choice(index, scene.objects, scene.robot_position, si, raw=text)
+    return _not_listed(number, scene, text)
+
+
+def _not_listed(number: int, scene: ObjectiveScene, raw: str | None) -> Checked:
+    """Eq. 3.12 for a box number that names no remaining object: stay."""
     here = safe_point(scene.robot_position)
     fallback = Fallback(
         Rule.OBJECT_NOT_REMAINING,
         f"box{number}",
         here,
-        f"Prompt 6 listed box1..box{len(listed)}: stay",
+        f"the remaining objects are box1..box{len(scene.listed())}: stay",
     )
-    return Checked(Stay(here), (fallback,), raw=text)
+    return Checked(Stay(here), (fallback,), raw=raw)
 
 
 def _render(
