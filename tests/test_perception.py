@@ -397,16 +397,35 @@ def test_per_keypoint_expected_positions() -> None:
     assert state.keypoint_status["right_wrist"] is KeypointStatus.OK
 
 
-junk = st.one_of(
-    st.none(),
-    arrays(np.float64, (3,), elements=st.floats(-3, 3)),
-    arrays(np.float64, (3,), elements=st.sampled_from([np.nan, np.inf, -np.inf, 0.5])),
-)
+corruption = st.sampled_from(["good", "good", "good", "missing", "nan", "inf", "far", "jump"])
+
+
+@st.composite
+def noisy_frames(draw):  # type: ignore[no-untyped-def]
+    """Mostly plausible frames of the seated user, each keypoint possibly corrupted."""
+    frames = []
+    for _ in range(draw(st.integers(1, 12))):
+        frame: dict[str, object] = {}
+        for name in KEYPOINTS:
+            kind = draw(corruption)
+            base = np.asarray(POSE[name]) + draw(arrays(np.float64, (3,),
+                                                        elements=st.floats(-0.02, 0.02)))
+            if kind == "good":
+                frame[name] = base
+            elif kind == "nan":
+                frame[name] = np.array([np.nan, base[1], base[2]])
+            elif kind == "inf":
+                frame[name] = np.array([base[0], -np.inf, base[2]])
+            elif kind == "far":
+                frame[name] = base + np.array([2.0, 0.0, 0.0])
+            elif kind == "jump":
+                frame[name] = base + np.array([-0.6, 0.3, 0.0])
+        frames.append(frame)
+    return frames
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.dictionaries(st.sampled_from(KEYPOINTS), junk), min_size=1, max_size=12),
-       st.lists(st.floats(0.001, 0.3), min_size=12, max_size=12))
+@given(noisy_frames(), st.lists(st.floats(0.001, 0.3), min_size=12, max_size=12))
 def test_tracker_never_trusts_implausible_data(frames, gaps) -> None:  # type: ignore[no-untyped-def]
     """Whatever arrives, a trusted avatar only holds finite, in-region, fresh keypoints."""
     config = TrackerConfig()
@@ -421,9 +440,18 @@ def test_tracker_never_trusts_implausible_data(frames, gaps) -> None:  # type: i
                 assert np.isfinite(value).all()
                 assert np.linalg.norm(value - expected) <= config.region_radius + 1e-12
             assert np.isfinite(state.avatar.capsules().a).all()
+            if state.avatar.velocity_a is not None:
+                assert np.isfinite(state.avatar.velocity_a).all()
         if state.trustworthy:
             assert state.age() <= config.max_age
             assert all(s is not KeypointStatus.NEVER_SEEN for s in state.keypoint_status.values())
+        for name, status in state.keypoint_status.items():
+            if status is KeypointStatus.OK:
+                assert state.avatar is None or np.array_equal(
+                    state.avatar.keypoints[name], np.asarray(frame[name])
+                )
+        # later, without new frames, the state goes stale
+        assert not tracker.state(t + config.max_age + 1e-3).trustworthy
 
 
 # ----------------------------------------------------------------------------- protocols
