@@ -1,0 +1,101 @@
+"""Flags and exit codes shared by the ``gptally eval`` commands of this package.
+
+``--llm SPEC --base-url URL`` name the backend (:mod:`gptally.llm.spec`), ``--json``
+prints one JSON object on stdout, ``--out DIR`` also writes ``SUITE-LLM.json`` and
+``SUITE-LLM.md``, ``--concurrency N`` bounds the requests in flight, ``--no-progress``
+hides the progress bar (stderr), and ``--strict`` makes any *no answer* -- or a SPEC that
+names no backend -- exit with status 1. Without ``--strict`` such failures are reported
+and the exit status is 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from gptally.eval.backend import ResolvedLLM, resolve_llm
+from gptally.eval.report import Report, write_report
+from gptally.eval.runner import DEFAULT_CONCURRENCY
+
+__all__ = ["add_common_arguments", "finish", "positive_int", "resolve_from_args"]
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
+def add_common_arguments(parser: argparse.ArgumentParser, *, llm: bool = True) -> None:
+    """Add ``--llm``/``--base-url`` (when ``llm``), ``--json``, ``--out``, ``--concurrency``,
+    ``--no-progress`` and ``--strict``."""
+    if llm:
+        from gptally.llm.spec import add_llm_arguments
+
+        add_llm_arguments(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    parser.add_argument(
+        "--out", metavar="DIR", default=None, help="also write SUITE-LLM.json and SUITE-LLM.md"
+    )
+    parser.add_argument(
+        "--concurrency",
+        type=positive_int,
+        default=DEFAULT_CONCURRENCY,
+        metavar="N",
+        help="requests in flight at most (default: %(default)s)",
+    )
+    parser.add_argument(
+        "--no-progress", action="store_true", help="do not draw the progress bar on stderr"
+    )
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="exit with status 1 when any request gave no answer or the --llm SPEC failed",
+    )
+
+
+def resolve_from_args(args: argparse.Namespace, command: str) -> ResolvedLLM:
+    """The backend of ``--llm``; a SPEC that fails is reported on stderr, not raised."""
+    resolved = resolve_llm(
+        getattr(args, "llm", "offline"), base_url=getattr(args, "base_url", None)
+    )
+    if not resolved.ok:
+        print(
+            f"gptally eval {command}: warning: {resolved.error}; every request to it counts as "
+            "no answer",
+            file=sys.stderr,
+        )
+    return resolved
+
+
+def finish(
+    args: argparse.Namespace,
+    command: str,
+    report: Report,
+    payload: dict[str, Any],
+    resolved: ResolvedLLM,
+) -> int:
+    """Print the report (JSON ``payload`` or Markdown), write ``--out``, return the status."""
+    if getattr(args, "out", None):
+        for path in write_report(report, args.out):
+            print(f"gptally eval {command}: wrote {path}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(payload, ensure_ascii=False))
+    else:
+        print(report.markdown())
+    failed = report.no_answer > 0 or not resolved.ok
+    if failed:
+        print(
+            f"gptally eval {command}: {report.no_answer} item(s) gave no answer"
+            + ("" if resolved.ok else " (the --llm SPEC failed)"),
+            file=sys.stderr,
+        )
+    sys.stdout.flush()
+    return 1 if failed and args.strict else 0
