@@ -305,6 +305,24 @@ def test_unusable_bodies_are_response_errors(
         llm.complete(MESSAGES)
 
 
+def test_oversized_bodies_are_refused(llm_server: LoopbackServer) -> None:
+    llm_server.script(Reply(body=chat_completion("x" * 5000)))
+    provider = OpenAICompatibleProvider(
+        base_url=llm_server.url, timeout_s=1.0, max_retries=2, max_response_bytes=4096
+    )
+    llm = OpenAICompatibleLLM(model="m", provider=provider)
+    with pytest.raises(LLMResponseError, match="exceeds 4096 bytes"):
+        llm.complete(MESSAGES)
+
+    async def main() -> None:
+        with pytest.raises(LLMResponseError, match="exceeds 4096 bytes"):
+            await llm.acomplete(MESSAGES)
+        await provider.aclose()
+
+    asyncio.run(main())
+    assert len(llm_server.requests) == 2  # not retried
+
+
 def test_trickling_server_cannot_hold_a_blocking_attempt_much_beyond_the_timeout(
     llm_server: LoopbackServer,
 ) -> None:

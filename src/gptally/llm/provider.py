@@ -49,6 +49,7 @@ from gptally.errors import (
     ConfigError,
     LLMConnectionError,
     LLMError,
+    LLMResponseError,
     LLMStatusError,
     LLMTimeoutError,
     ParameterError,
@@ -56,6 +57,7 @@ from gptally.errors import (
 
 __all__ = [
     "DEFAULT_BASE_URL",
+    "MAX_RESPONSE_BYTES",
     "HTTPResult",
     "OpenAICompatibleProvider",
     "RetryPolicy",
@@ -75,6 +77,8 @@ RETRY_STATUS = frozenset({408, 429})
 """Status codes retried besides every 5xx."""
 
 _JITTER = 0.1  # fraction of the backoff added at random
+MAX_RESPONSE_BYTES = 8 * 1024 * 1024
+"""Default cap on a response body; a larger answer is an LLMResponseError (no retry)."""
 _BODY_EXCERPT = 500  # characters of an error body kept in LLMStatusError
 
 
@@ -223,6 +227,8 @@ class OpenAICompatibleProvider:
         max_backoff_s: cap on any single wait, ``Retry-After`` included [s].
         headers: extra HTTP headers sent with every request.
         seed: seed of the jitter generator (None = unpredictable).
+        max_response_bytes: cap on a response body [bytes]; a server's answer is untrusted
+            input, and a chat answer or transcript is a few kilobytes.
 
     Raises:
         ConfigError: invalid base URL.
@@ -240,6 +246,7 @@ class OpenAICompatibleProvider:
         max_backoff_s: float = 8.0,
         headers: Mapping[str, str] | None = None,
         seed: int | None = None,
+        max_response_bytes: int = MAX_RESPONSE_BYTES,
     ) -> None:
         if (
             isinstance(timeout_s, bool)
@@ -251,6 +258,11 @@ class OpenAICompatibleProvider:
         self.base_url = resolve_base_url(base_url)
         key = resolve_api_key(api_key)
         self._api_key = _Secret(key) if key else None
+        if isinstance(max_response_bytes, bool) or not isinstance(max_response_bytes, int):
+            raise ParameterError("max_response_bytes", max_response_bytes, "must be an integer")
+        if max_response_bytes <= 0:
+            raise ParameterError("max_response_bytes", max_response_bytes, "must be > 0")
+        self.max_response_bytes = max_response_bytes
         self.timeout_s = float(timeout_s)
         self.retry = RetryPolicy(max_retries, float(backoff_s), float(max_backoff_s))
         self._headers = {"User-Agent": "gptally", **dict(headers or {})}
@@ -442,7 +454,11 @@ class OpenAICompatibleProvider:
                 "POST", url, json=json, data=data, files=files, headers=self._request_headers()
             ) as response:
                 chunks: list[bytes] = []
+                size = 0
                 for chunk in response.iter_bytes():
+                    size += len(chunk)
+                    if size > self.max_response_bytes:
+                        raise self._too_large(url)
                     chunks.append(chunk)
                     if time.monotonic() > deadline:
                         raise _RetryableError(self._timed_out(url))
@@ -459,10 +475,17 @@ class OpenAICompatibleProvider:
         files: Mapping[str, tuple[str, bytes, str]] | None,
     ) -> tuple[int, httpx.Headers, bytes]:
         async def once() -> tuple[int, httpx.Headers, bytes]:
-            response = await client.post(
-                url, json=json, data=data, files=files, headers=self._request_headers()
-            )
-            return response.status_code, response.headers, response.content
+            async with client.stream(
+                "POST", url, json=json, data=data, files=files, headers=self._request_headers()
+            ) as response:
+                chunks: list[bytes] = []
+                size = 0
+                async for chunk in response.aiter_bytes():
+                    size += len(chunk)
+                    if size > self.max_response_bytes:
+                        raise self._too_large(url)
+                    chunks.append(chunk)
+                return response.status_code, response.headers, b"".join(chunks)
 
         try:
             status, headers, content = await asyncio.wait_for(once(), self.timeout_s)
@@ -484,6 +507,11 @@ class OpenAICompatibleProvider:
         if status in RETRY_STATUS or status >= 500:
             raise _RetryableError(error, _retry_after_s(headers))
         raise error
+
+    def _too_large(self, url: str) -> LLMResponseError:
+        return LLMResponseError(
+            f"POST {_display_url(url)}: response body exceeds {self.max_response_bytes} bytes"
+        )
 
     def _timed_out(self, url: str) -> LLMTimeoutError:
         return LLMTimeoutError(f"POST {_display_url(url)} timed out after {self.timeout_s:g} s")
