@@ -63,11 +63,8 @@ def test_close_to_and_far_from_pick_the_extremes() -> None:
 
 
 def test_close_to_me_is_the_block_in_front_of_the_user() -> None:
-    assert GRID[resolve_object_query(query({"relation": "close_to"}), SCENE).index or 0] == (
-        0.6,
-        0.0,
-        0.1,
-    )
+    chosen = resolve_object_query(query({"relation": "close_to"}), SCENE).index
+    assert chosen is not None and GRID[chosen] == (0.6, 0.0, 0.1)
 
 
 def test_left_and_right_are_the_users() -> None:
