@@ -11,6 +11,14 @@ closed-form vectorised evaluation (:func:`gptally.geometry.axis_closest_points`)
 selected pairs' witness points are formed. Distances are surface to surface and clipped at 0
 when the primitives overlap (``signed_distance`` keeps the penetration depth).
 
+These functions work for any arm that exposes ``capsules(q)``. For a pinocchio-based arm
+(the UR5e), :class:`gptally.perception.coal_distance.CoalDistance` returns the same records
+several times faster, with the kinematics and all pair distances in one C++ call; use it in
+the 500 Hz loop (see ``benchmarks/safety_cycle.py``).
+
+A tracker state can be passed instead of an avatar: if it is not trustworthy (stale, or
+no complete human yet) :class:`UntrustedHumanError` is raised and the arm must stop.
+
 Conventions: ``normal`` is the unit vector from the robot point towards the human point
 (``d = x_h - x_r`` in DESIGN.md Sect. 5); ``robot_point`` lies on the robot capsule's
 surface and ``human_point`` on the human part's surface.
