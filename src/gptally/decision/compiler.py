@@ -133,18 +133,33 @@ _HUMAN = re.compile(
 )
 _DIST_SUBJECT = re.compile(r"\b(?:distance|objective|goal|target|destination)\b")
 
+
+def _words(text: str) -> frozenset[str]:
+    return frozenset(text.split())
+
+
 _FILLER_WORDS = (
     "always consistently invariably systematically constantly each every time times at "
     "all please you your the robot robots it its should must need needs to have has be is "
     "are am do does shall will would can could may might just simply then also instead "
-    "make sure and a an of with in on for from between end effector effectors arm gripper "
-    "tool current currently that this there here what when whenever while if as long as "
-    "during case cases situations situation state states by all x d dist distance any "
-    "kind sort moment ready table objective goal target destination blocks block cubes "
-    "cube boxes box objects object up still remaining left remain remains available stuck "
-    "stopped immobilized been being for so now ok okay go going means mean i.e e.g to the "
-    "yourself same under one it them keep instead rather but "
+    "make sure and a an of with in on for that this there here what when whenever while if "
+    "as long during case cases situations situation state states by any kind sort moment "
+    "so now ok okay go going means mean i.e e.g yourself same under one them keep rather "
+    "but up still"
 )
+# words that are filler only next to a condition of their kind ("the distance between the
+# end effector of the robot and the current objective is < 0.2 m")
+_CONTEXT_WORDS = {
+    "distance": _words(
+        "distance dist x d between end effector effectors arm gripper tool current currently "
+        "objective goal target destination from away"
+    ),
+    "blocks": _words(
+        "blocks block cubes cube boxes box objects object left remaining remain remains "
+        "available table ready picked"
+    ),
+    "time": _words("stuck stopped immobilized blocked been being"),
+}
 _FILLER = frozenset(_FILLER_WORDS.split())
 
 
@@ -312,6 +327,18 @@ def _split_segments(sentence: str) -> list[str]:
 class _CondParse:
     condition: Condition
     interpreted: list[str]
+
+    def allowed_words(self) -> frozenset[str]:
+        """Extra filler words allowed next to the kinds of conditions parsed."""
+        c = self.condition
+        words: frozenset[str] = frozenset()
+        if c.distance_min_m is not None or c.distance_max_m is not None:
+            words |= _CONTEXT_WORDS["distance"]
+        if c.blocks_left_min is not None or c.blocks_left_max is not None:
+            words |= _CONTEXT_WORDS["blocks"]
+        if c.time_min_s is not None or c.time_max_s is not None:
+            words |= _CONTEXT_WORDS["time"]
+        return words
 
 
 def _parse_conditions(text: str, clause: str) -> tuple[str, _CondParse]:
@@ -545,12 +572,18 @@ _MARKERS = {
 }
 
 
-def _check_leftovers(masked: str, clause: str) -> None:
+_CONDITION_MARKER = re.compile(r"\b(?:when|whenever|if|while|during|as long as|in case)\b")
+
+
+def _check_leftovers(masked: str, clause: str, *conditions: _CondParse) -> None:
     masked = re.sub(r"\u27e8[a-z]\u27e9", " ", masked)
     words = re.findall(r"[a-z][a-z'.]*|\d+(?:\.\d+)?|[<>=]+", masked)
-    unknown = [w for w in words if w.strip(".") not in _FILLER]
+    allowed = _FILLER.union(*(c.allowed_words() for c in conditions))
+    unknown = [w for w in words if w.strip(".") not in allowed]
     if unknown:
         raise _NotUnderstoodError(clause, f"unknown words: {' '.join(unknown[:6])}")
+    if _CONDITION_MARKER.search(masked) and all(c.condition.is_empty for c in conditions):
+        raise _NotUnderstoodError(clause, "a condition I could not read")
 
 
 _PRIORITY_RE = re.compile(
@@ -654,7 +687,8 @@ def _parse_segment(segment: str, out: _Assembly) -> None:
         head, tail = parts[0], parts[1]
         head_masked, when = _parse_conditions(head, clause)
         tail_masked, unless = _parse_conditions(tail, clause)
-        _check_leftovers(head_masked + " " + tail_masked, clause)
+        _check_leftovers(head_masked, clause, when)
+        _check_leftovers(tail_masked, clause, unless)
         if unless.condition.is_empty:
             raise _NotUnderstoodError(clause, "'unless' without a condition")
         if "otherwise" in kinds or _ONLY.search(head_masked + tail_masked):
@@ -674,7 +708,7 @@ def _parse_segment(segment: str, out: _Assembly) -> None:
     rest, cond = _parse_conditions(masked, clause)
     only = bool(_ONLY.search(rest))
     rest = _ONLY.sub(" ", rest)
-    _check_leftovers(rest, clause)
+    _check_leftovers(rest, clause, cond)
     out.interpreted += [(clause, i) for i in cond.interpreted]
     if only:
         # "X only when C": X where C holds, and X is forbidden wherever C does not
