@@ -283,3 +283,13 @@ def test_scaling_by_si_alone_is_not_a_fallback() -> None:
     assert checked.fallbacks == () and checked.command.speed_scale == speed_scale(si)
     assert C.speed(np.float32(0.5))[0] == speed_scale(float(np.float32(0.5)))
     assert C.speed("0.5")[1] is not None  # type: ignore[arg-type]
+
+
+def test_the_user_may_walk_up_to_the_parking_position() -> None:
+    near = C.with_user((0.35, 0.05, 0.1))  # the user now stands next to P_parking
+    assert near.parking == C.parking and not near.parking_is_clear
+    assert C.parking_is_clear
+    assert WorkspaceViolation.USER_KEEPOUT in near.workspace.violations((0.3, -0.1, 0.4))
+    rejected = near.intermediate_point((0.3, -0.1, 0.4), ROBOT, OBSTACLE, 1.0)
+    assert rejected.rules == (Rule.OUTSIDE_WORKSPACE,)
+    assert rejected.command == GoToParking(near.parking, 1.0)

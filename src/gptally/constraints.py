@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import cast
 
@@ -41,6 +41,7 @@ from gptally.workspace import (
     UR5E_WORKSPACE,
     Point,
     Workspace,
+    WorkspaceViolation,
     withdrawal_angle,
 )
 
@@ -220,7 +221,10 @@ class Constraints:
 
     Attributes:
         workspace: the safe workspace W (Eq. 3.13); see :mod:`gptally.workspace`.
-        parking: the predefined parking position P_parking [m]; must lie in ``workspace``.
+        parking: the predefined parking position P_parking [m]; must satisfy W's fixed rules
+            (reach, height, base keep-out). The user keep-out moves with the person, so a
+            user standing at the parking position is allowed (see :attr:`parking_is_clear`):
+            the parking position stays the last resort and the Safety Index governs speed.
         phi_lim: the angle limit of Eq. 3.9 / 3.14 [rad], in [0, pi); default pi/2 (Prompt 5).
         object_tolerance: an object proposed by position matches a remaining object when
             it lies within this distance of it [m].
@@ -239,7 +243,11 @@ class Constraints:
         if parking is None:
             raise ParameterError("parking", self.parking, "expected three finite numbers")
         object.__setattr__(self, "parking", parking)
-        broken = self.workspace.violations(parking)
+        broken = tuple(
+            v
+            for v in self.workspace.violations(parking)
+            if v is not WorkspaceViolation.USER_KEEPOUT
+        )
         if broken:
             raise ParameterError(
                 "parking", parking, f"the parking position is outside W ({_names(broken)})"
@@ -249,6 +257,15 @@ class Constraints:
         tol = self.object_tolerance
         if not (isinstance(tol, (int, float)) and math.isfinite(tol) and tol >= 0.0):
             raise ParameterError("object_tolerance", tol, "must be finite and >= 0")
+
+    def with_user(self, user_position: Sequence[float]) -> Constraints:
+        """A copy whose workspace's user keep-out is centred on ``user_position`` [m]."""
+        return replace(self, workspace=self.workspace.with_user(user_position))
+
+    @property
+    def parking_is_clear(self) -> bool:
+        """Whether the parking position is currently in W (outside the user keep-out too)."""
+        return self.workspace.contains(self.parking)
 
     # -- Eq. 3.15 ---------------------------------------------------------------------
 
