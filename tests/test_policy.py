@@ -177,6 +177,9 @@ def test_time_rule_changes_the_decision_after_5_s() -> None:
         "Wait when there are many blocks left.",
         "Withdraw when the distance to my hand is below 0.3 m.",
         "Never stop waiting.",
+        "Wait when blocks are left.",  # how many?
+        "the wait and blocks table if the",
+        "Withdraw if.",
     ],
 )
 def test_unknown_phrasing_is_not_understood_never_guessed(text: str) -> None:
