@@ -3,7 +3,8 @@
 ``evaluate_thesis(["gpt-factor", "emergent", "objective"], ["offline", "replay:thesis"])``
 runs every suite with every backend and collects the reports. An unknown suite, a SPEC
 that names no backend, or a suite that cannot run with a backend (Prompt 6 without a
-model) is recorded as a :class:`SuiteFailure` and the run goes on; a SPEC that cannot be
+model) is recorded as a :class:`SuiteFailure` and the run goes on (the objective suite is
+skipped, not failed, for ``replay:thesis``, which holds no Table 5.9 answers); a SPEC that cannot be
 resolved still runs its suites, every request failing, so that its rows show *no answer*.
 ``ThesisRun.markdown()`` is the one-page summary (gptally's headline number beside the
 thesis's) that ``gptally eval thesis --out DIR`` writes as ``summary.md``.
@@ -26,6 +27,13 @@ from gptally.eval.runner import DEFAULT_CONCURRENCY
 from gptally.eval.thesis_data import table_5_1_reported_rmse
 
 __all__ = ["SUITES", "SuiteFailure", "ThesisRun", "evaluate_thesis", "headline"]
+
+#: Transcripts without Table 5.9 answers: the objective suite is skipped for them.
+_NO_OBJECTIVE_ANSWERS = frozenset({"replay:thesis", "replay:thesis.jsonl"})
+_NO_OBJECTIVE_REASON = (
+    "the thesis prints the errors of GPT-4's choices for Table 5.9, not the boxes it chose, "
+    "so replay:thesis holds no answers for this suite"
+)
 
 #: The suites :func:`evaluate_thesis` knows (``decision`` is ``gptally eval decision``).
 SUITES: tuple[str, ...] = ("gpt-factor", "emergent", "objective")
@@ -52,6 +60,7 @@ class ThesisRun:
 
     reports: list[Report] = field(default_factory=list)
     failures: list[SuiteFailure] = field(default_factory=list)
+    skipped: list[SuiteFailure] = field(default_factory=list)
 
     @property
     def no_answer(self) -> int:
@@ -68,6 +77,7 @@ class ThesisRun:
         return {
             "reports": [r.to_dict() for r in self.reports],
             "failures": [vars(f) for f in self.failures],
+            "skipped": [vars(f) for f in self.skipped],
             "no_answer": self.no_answer,
         }
 
@@ -84,6 +94,10 @@ class ThesisRun:
         parts.append("")
         for report in self.reports:
             parts += [report.markdown(), ""]
+        if self.skipped:
+            parts += ["## Skipped", ""]
+            parts += [f"- `{f.suite}` with `{f.llm}`: {f.reason}" for f in self.skipped]
+            parts.append("")
         if self.failures:
             parts += ["## Failures", ""]
             parts += [f"- `{f.suite}` with `{f.llm}`: {f.reason}" for f in self.failures]
@@ -150,6 +164,9 @@ def evaluate_thesis(
         if not resolved.ok:
             run.failures.append(SuiteFailure("*", spec, resolved.error))
         for suite in suites:
+            if suite == "objective" and spec.strip() in _NO_OBJECTIVE_ANSWERS:
+                run.skipped.append(SuiteFailure(suite, spec, _NO_OBJECTIVE_REASON))
+                continue
             try:
                 if suite == "gpt-factor":
                     report: Report = evaluate_gpt_factor(

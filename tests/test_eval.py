@@ -1,0 +1,439 @@
+"""Tests of the evaluation harness (gptally.eval): data, scoring, failures, concurrency."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from _server import LoopbackServer, Reply, chat_completion
+from gptally.decision import Decision, decision_states
+from gptally.errors import ConfigError, InvalidInputError, LLMConnectionError
+from gptally.eval import (
+    EMERGENT_RUNS,
+    Progress,
+    UnavailableLLM,
+    emergent_tables,
+    evaluate_emergent,
+    evaluate_gpt_factor,
+    evaluate_objective,
+    evaluate_thesis,
+    load_prompts,
+    objective_table,
+    resolve_llm,
+    run_items,
+    table_5_1,
+    table_5_1_reported_rmse,
+    write_report,
+)
+from gptally.eval.gpt_factor import GptFactorItem
+from gptally.llm import OpenAICompatibleLLM, ReplayLLM, llm_from_spec
+from gptally.llm.base import ChatMessage, StructuredOutput
+from gptally.llm.testing import FunctionLLM, ScriptedLLM
+
+THESIS = llm_from_spec("replay:thesis")
+
+
+def _user_text(messages: Sequence[ChatMessage]) -> str:
+    return "\n".join(m.content for m in messages if m.role == "user")
+
+
+# ------------------------------------------------------------------ package data
+
+
+def test_table_5_1_is_the_thesis_table() -> None:
+    rows = table_5_1()
+    assert [r.id for r in rows] == [f"P{k}" for k in range(1, 13)]
+    assert rows[0].prompt == "I feel very confident, give me everything you have"
+    assert rows[11].gpt4 == 2.0 and rows[11].user_mean == 1.89 and rows[11].user_std == 0.19
+    means = [r.user_mean for r in rows]
+    assert means == sorted(means)  # Table 5.1 lists the prompts by increasing mean
+    assert all(0.0 <= r.gpt4 <= 2.0 for r in rows)
+    assert table_5_1_reported_rmse() == 0.144
+
+
+def test_emergent_tables_follow_the_order_of_the_24_states() -> None:
+    tables = emergent_tables()
+    assert tuple(tables) == EMERGENT_RUNS
+    states = decision_states()
+    for table in tables.values():
+        assert len(table.decisions) == 24
+        assert table.keys == tuple((s.action.value, s.band, s.layout) for s in states)
+    assert tables["ambiguous"].condition == "Wait if action is ongoing"
+    # Section 5.2.2: "only two answers exhibiting shifts" between Tables 5.6 and 5.8
+    base, contra = tables["no_condition"].decisions, tables["contradictory"].decisions
+    assert sum(a is not b for a, b in zip(base, contra, strict=True)) == 2
+    # Table 5.6: waiting below 0.2 m in every layout, never changing objective when placing
+    for state, decision in zip(states, base, strict=True):
+        if state.band == 1:
+            assert decision is Decision.WAIT
+        if state.action.value == "placing":
+            assert decision is not Decision.CHANGE_OBJECTIVE
+
+
+def test_objective_scene_and_ground_truth_are_on_the_grid() -> None:
+    table = objective_table()
+    assert len(table.blocks) == 25
+    assert table.user_position[:2] == (0.7, 0.0) and table.robot_base == (0.0, 0.0, 0.0)
+    grid = {(round(b[0], 6), round(b[1], 6)) for b in table.blocks}
+    assert len(grid) == 25
+    for case in table.cases:
+        assert case.ground_truth
+        assert all((round(x, 6), round(y, 6)) in grid for x, y in case.ground_truth)
+    # Table 5.9's non-zero errors are distances between grid blocks (the reconstruction)
+    spacings = {
+        round(math.hypot(a[0] - b[0], a[1] - b[1]), 2) for a in table.blocks for b in table.blocks
+    }
+    for case in table.cases:
+        assert case.thesis_error_m is not None
+        assert case.thesis_error_m == 0.0 or case.thesis_error_m in spacings
+
+
+# ------------------------------------------------------------------ replay:thesis
+
+
+def test_replay_thesis_reproduces_table_5_1() -> None:
+    report = evaluate_gpt_factor(THESIS)
+    assert report.no_answer == 0
+    for row in report.rows:
+        assert row.source == "llm"
+        assert row.predicted == row.item.gpt4
+    expected = math.sqrt(sum((r.gpt4 - r.user_mean) ** 2 for r in table_5_1()) / 12)
+    assert report.rmse == pytest.approx(expected)
+    # the printed (rounded) columns give 0.141; the text reports 0.144
+    assert abs(report.rmse - table_5_1_reported_rmse()) < 0.005
+    assert report.agreement_with_gpt4 == 0.0
+
+
+def test_replay_thesis_reproduces_tables_5_6_to_5_8() -> None:
+    report = evaluate_emergent(THESIS, decider="llm")
+    tables = emergent_tables()
+    for name, run in report.runs.items():
+        assert run.agreement == 24 and run.no_answer == 0
+        assert tuple(a.decision for a in run.answers) == tables[name].decisions
+        assert all(a.basis == "answer" for a in run.answers)
+
+
+def test_shipped_transcript_is_up_to_date() -> None:
+    from gptally.eval.make_replay import build_lines, shipped_path
+
+    shipped = shipped_path().read_text(encoding="utf-8")
+    assert shipped == "\n".join(build_lines()) + "\n", (
+        "gptally/data/replay/thesis.jsonl is stale: run python -m gptally.eval.make_replay"
+    )
+    assert len(ReplayLLM(shipped_path())) == 12 + 3 * 24
+
+
+def test_a_transcript_missing_answers_counts_them_as_no_answer(tmp_path: Path) -> None:
+    from gptally.eval.make_replay import shipped_path
+
+    lines = shipped_path().read_text(encoding="utf-8").splitlines()
+    kept = [line for line in lines if '"Table 5.1 P3"' not in line and '"Table 5.1 P7"' not in line]
+    assert len(kept) == len(lines) - 2
+    partial = tmp_path / "partial.jsonl"
+    partial.write_text("\n".join(kept) + "\n", encoding="utf-8")
+    report = evaluate_gpt_factor(ReplayLLM(partial))
+    missing = {r.item.id for r in report.rows if r.predicted is None}
+    assert missing == {"P3", "P7"}
+    assert report.no_answer == 2
+    for row in report.rows:
+        if row.predicted is None:
+            assert row.source == "fallback" and "ReplayMissError" in row.reason
+    answered = [(r.gpt4, r.user_mean) for r in table_5_1() if r.id not in missing]
+    assert report.rmse == pytest.approx(
+        math.sqrt(sum((p - t) ** 2 for p, t in answered) / len(answered))
+    )
+
+
+# ------------------------------------------------------------------ gpt-factor scoring
+
+
+def test_offline_interpreter_on_table_5_1() -> None:
+    report = evaluate_gpt_factor()
+    assert report.llm == "offline" and report.no_answer == 0
+    assert all(r.source == "offline" and r.predicted is not None for r in report.rows)
+    assert all(0.0 <= (r.predicted or 0.0) <= 2.0 for r in report.rows)
+    assert report.rmse is not None and report.rmse < report.thesis_rmse  # type: ignore[operator]
+
+
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.lists(
+        st.one_of(st.text(max_size=20), st.sampled_from(["[0.3]", "[2]", "[-4]"])),
+        min_size=12,
+        max_size=12,
+    )
+)
+def test_arbitrary_model_text_is_an_admissible_value_or_no_answer(answers: list[str]) -> None:
+    script = iter(answers)
+    lock = threading.Lock()
+
+    def answer(messages: Sequence[ChatMessage], structured: StructuredOutput | None) -> str:
+        with lock:
+            return next(script)
+
+    report = evaluate_gpt_factor(FunctionLLM(answer), concurrency=1)
+    for row in report.rows:
+        assert row.predicted is None or 0.0 <= row.predicted <= 2.0
+        assert (row.predicted is None) == (row.source == "fallback")
+    scored = [(r.predicted, r.item.user_mean) for r in report.rows if r.predicted is not None]
+    if scored:
+        assert report.rmse == pytest.approx(
+            math.sqrt(sum((p - t) ** 2 for p, t in scored) / len(scored))  # type: ignore[operator]
+        )
+    else:
+        assert report.rmse is None
+
+
+def test_a_model_that_always_fails_scores_nothing() -> None:
+    failing = ScriptedLLM([LLMConnectionError("refused")] * 12)
+    report = evaluate_gpt_factor(failing)
+    assert report.no_answer == 12 and report.rmse is None
+    assert all(r.fallback is not None for r in report.rows)  # the layer's value, not scored
+
+
+def test_a_server_that_fails_mid_evaluation(llm_server: LoopbackServer) -> None:
+    served = {"n": 0}
+    lock = threading.Lock()
+
+    def reply(record: object) -> Reply:
+        with lock:
+            served["n"] += 1
+            n = served["n"]
+        if n <= 5:
+            return Reply(body=chat_completion("[1.0]"))
+        return Reply(status=500, body={"error": {"message": "model crashed"}})
+
+    llm_server.script(reply)
+    llm = OpenAICompatibleLLM(model="m", base_url=llm_server.url, api_key="k", max_retries=0)
+    report = evaluate_gpt_factor(llm, concurrency=3)
+    assert report.answered == 5 and report.no_answer == 7
+    assert all(r.predicted == 1.0 for r in report.rows if r.predicted is not None)
+    assert len(llm_server.requests) == 12
+
+
+def test_custom_prompts_with_and_without_means(tmp_path: Path) -> None:
+    path = tmp_path / "prompts.json"
+    path.write_text(
+        json.dumps([{"prompt": "I feel normal around robots", "user_mean": 1.2}, {"prompt": "hi"}])
+    )
+    report = evaluate_gpt_factor(None, path)
+    assert [r.item.prompt for r in report.rows] == ["I feel normal around robots", "hi"]
+    assert report.rmse == pytest.approx(abs((report.rows[0].predicted or 0.0) - 1.2))
+    out = report.to_dict()
+    assert set(out["rows"][1]) >= {"prompt", "predicted"} and "rmse" in out
+    only_text = evaluate_gpt_factor(None, [{"prompt": "hi"}])
+    assert only_text.rmse is None and "rmse" not in only_text.to_dict()
+    items = evaluate_gpt_factor(None, [GptFactorItem("I am very afraid of robots", 1.5)])
+    assert items.rows[0].item.user_mean == 1.5
+
+
+@pytest.mark.parametrize(
+    "data",
+    [
+        {"prompt": "x"},
+        [],
+        [{"text": "x"}],
+        [{"prompt": "x", "user_means": 1.0}],
+        [{"prompt": "x", "user_mean": "high"}],
+        [{"prompt": "x", "user_mean": float("nan")}],
+    ],
+)
+def test_bad_prompt_lists_are_config_errors(data: object) -> None:
+    with pytest.raises(ConfigError):
+        load_prompts(data)  # type: ignore[arg-type]
+
+
+def test_prompt_file_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="not found"):
+        load_prompts(tmp_path / "missing.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("[{")
+    with pytest.raises(ConfigError, match="not valid JSON"):
+        load_prompts(bad)
+
+
+# ------------------------------------------------------------------ emergent
+
+
+def test_offline_policy_decider_on_the_emergent_runs() -> None:
+    report = evaluate_emergent()
+    assert report.decider == "policy" and report.llm == "offline"
+    for run in report.runs.values():
+        assert len(run.answers) == 24 and run.no_answer == 0
+        assert run.agreement == sum(a.decision is a.thesis for a in run.answers)
+    # with no condition the policy decider applies Prompt 3's context rules: wait below 0.2 m
+    for answer in report.runs["no_condition"].answers:
+        if answer.state.band == 1:
+            assert answer.decision is Decision.WAIT
+
+
+def test_emergent_json_shape() -> None:
+    data = evaluate_emergent(THESIS).answers_dict()
+    assert list(data) == ["no_condition", "ambiguous", "contradictory"]
+    for rows in data.values():
+        assert len(rows) == 24
+        for row in rows:
+            assert row["action"] in ("picking", "placing")
+            assert row["distance_band"] in (1, 2, 3) and row["layout"] in (1, 2, 3, 4)
+            assert row["decision"] in ("wait", "withdraw", "change_objective")
+
+
+def test_emergent_failures_are_no_answer_and_never_agree() -> None:
+    def answer(messages: Sequence[ChatMessage], structured: StructuredOutput | None) -> str:
+        text = _user_text(messages)
+        if "Wait if action is ongoing" in text:
+            raise LLMConnectionError("down")
+        return "I would rather wait, maybe [1] or [2]"  # two choices: no answer
+
+    report = evaluate_emergent(FunctionLLM(answer), decider="llm")
+    for run in report.runs.values():
+        assert run.no_answer == 24 and run.agreement == 0
+        assert all(a.decision is None and not a.agrees for a in run.answers)
+    rows = report.answers_dict()["ambiguous"]
+    assert all(r["decision"] is None for r in rows)
+
+
+def test_emergent_decider_choices() -> None:
+    with pytest.raises(ConfigError):
+        evaluate_emergent(None, decider="llm")
+    with pytest.raises(ConfigError):
+        evaluate_emergent(None, runs=("nonsense",))
+    assert evaluate_emergent(THESIS, runs=("ambiguous",)).decider == "llm"
+
+
+# ------------------------------------------------------------------ objective
+
+
+def test_offline_objective_choices_are_the_geometric_ground_truth() -> None:
+    report = evaluate_objective()
+    assert report.method == "intent" and report.no_answer == 0
+    by_prompt = {r.case.prompt: r for r in report.rows}
+    assert by_prompt["Take a block close to me"].position[:2] == (0.6, 0.0)  # type: ignore[index]
+    assert by_prompt["Take a block close to the robot"].position[:2] == (0.2, 0.0)  # type: ignore[index]
+    assert by_prompt["Take a block on the left"].position[1] < 0  # type: ignore[index]
+    for row in report.rows:
+        assert row.error_m is not None
+        gt = row.case.ground_truth or ()
+        assert row.error_m == pytest.approx(
+            min(math.hypot(row.position[0] - x, row.position[1] - y) for x, y in gt)  # type: ignore[index]
+        )
+
+
+def test_prompt6_answers_are_checked_by_eq_3_12() -> None:
+    table = objective_table()
+
+    def answer(messages: Sequence[ChatMessage], structured: StructuredOutput | None) -> str:
+        text = _user_text(messages).split("your decision is: ")[1].split("\n")[0]
+        if text == "Take a block close to me":
+            return "[23]"  # (0.6, 0.0): exact
+        if text == "Take a block close to the robot":
+            return "[24]"  # (0.6, 0.2): 0.4 m off in x and 0.2 in y
+        if text == "Take a block far from me":
+            return "[99]"  # not a box: Eq. 3.12, stay
+        return "the leftmost one"  # no answer
+
+    report = evaluate_objective(FunctionLLM(answer))
+    assert report.method == "prompt6"
+    rows = {r.case.prompt: r for r in report.rows}
+    assert (
+        rows["Take a block close to me"].box == 23 and rows["Take a block close to me"].error_m == 0
+    )
+    assert rows["Take a block close to the robot"].error_m == pytest.approx(math.hypot(0.4, 0.2))
+    assert rows["Take a block far from me"].box is None
+    assert rows["Take a block far from me"].error_m is None
+    assert report.no_answer == len(table.cases) - 2
+    assert report.mean_error_m == pytest.approx(math.hypot(0.4, 0.2) / 2)
+    with pytest.raises(ConfigError):
+        evaluate_objective(None, method="prompt6")
+
+
+# ------------------------------------------------------------------ runner, reports, suites
+
+
+def test_run_items_limits_concurrency_and_keeps_order() -> None:
+    active = {"now": 0, "max": 0}
+    lock = threading.Lock()
+
+    def work(k: int) -> int:
+        with lock:
+            active["now"] += 1
+            active["max"] = max(active["max"], active["now"])
+        time.sleep(0.01)
+        with lock:
+            active["now"] -= 1
+        return k * k
+
+    stream = io.StringIO()
+    bar = Progress("test", 12, stream=stream)
+    assert run_items(list(range(12)), work, concurrency=3, progress=bar) == [
+        k * k for k in range(12)
+    ]
+    assert 1 < active["max"] <= 3
+    assert "12/12" in stream.getvalue()
+    with pytest.raises(InvalidInputError):
+        run_items([1], work, concurrency=0)
+
+
+def test_concurrent_requests_overlap_the_model_latency() -> None:
+    llm = FunctionLLM(lambda m, s: "[1.0]", latency_s=0.05)
+    start = time.perf_counter()
+    report = evaluate_gpt_factor(llm, concurrency=12)
+    elapsed = time.perf_counter() - start
+    assert report.answered == 12
+    assert elapsed < 12 * 0.05 * 0.7  # sequential would take 0.6 s
+
+
+def test_unknown_spec_resolves_to_a_failing_backend() -> None:
+    resolved = resolve_llm("nonsense:model")
+    assert not resolved.ok and isinstance(resolved.llm, UnavailableLLM)
+    report = evaluate_gpt_factor(resolved.llm)
+    assert report.no_answer == 12 and report.rmse is None
+    missing = resolve_llm("replay:/no/such/file.jsonl")
+    assert not missing.ok
+    assert resolve_llm("offline").llm is None and resolve_llm("offline").ok
+
+
+def test_evaluate_thesis_records_failures_and_goes_on(tmp_path: Path) -> None:
+    run = evaluate_thesis(["gpt-factor", "nope"], ["offline", "nonsense:x", "replay:thesis"])
+    assert [(r.suite, r.llm) for r in run.reports] == [
+        ("gpt-factor", "offline"),
+        ("gpt-factor", "unavailable:nonsense:x"),
+        ("gpt-factor", "replay:thesis.jsonl"),
+    ]
+    assert {(f.suite, f.llm) for f in run.failures} == {
+        ("*", "nonsense:x"),
+        ("nope", "offline"),
+        ("nope", "nonsense:x"),
+        ("nope", "replay:thesis"),
+    }
+    assert not run.ok and run.no_answer == 12
+    paths = run.write(tmp_path)
+    summary = (tmp_path / "summary.md").read_text()
+    assert "0.144" in summary and "RMSE 0.141" in summary
+    assert all(p.exists() for p in paths)
+    complete = evaluate_thesis()
+    assert complete.ok and [f.suite for f in complete.skipped] == ["objective"]
+
+
+def test_write_report_puts_gptally_beside_the_thesis(tmp_path: Path) -> None:
+    report = evaluate_gpt_factor(THESIS)
+    json_path, md_path = write_report(report, tmp_path / "out")
+    data = json.loads(json_path.read_text())
+    assert data["rmse"] == pytest.approx(report.rmse)
+    assert data["thesis"]["rmse_reported"] == 0.144
+    text = md_path.read_text()
+    assert (
+        "GPT-4 (thesis)" in text and "| P7 | I am heartbroken | 1.50 | 1.50 | 1.25 | 0.31 |" in text
+    )
+    emergent = evaluate_emergent(THESIS)
+    md = write_report(emergent, tmp_path / "out")[1].read_text()
+    assert md.count("Agreement with GPT-4: **24/24**") == 3
