@@ -293,3 +293,21 @@ def test_the_user_may_walk_up_to_the_parking_position() -> None:
     rejected = near.intermediate_point((0.3, -0.1, 0.4), ROBOT, OBSTACLE, 1.0)
     assert rejected.rules == (Rule.OUTSIDE_WORKSPACE,)
     assert rejected.command == GoToParking(near.parking, 1.0)
+
+
+def test_checked_records_are_json_for_the_event_log() -> None:
+    import json
+
+    checked = C.intermediate_point((math.nan, 0.0, 0.4), ROBOT, OBSTACLE, 1.0, raw="[x: nan]")
+    record = json.loads(json.dumps(checked.to_dict(), allow_nan=False))
+    assert record["command"] == {
+        "kind": "go_to_parking",
+        "point": list(DEFAULT_PARKING),
+        "speed_scale": 1.0,
+        "moved": False,
+    }
+    assert record["fallbacks"][0]["rule"] == "eq_3_13_workspace"
+    assert record["fallbacks"][0]["rejected"] == ["nan", 0.0, 0.4]
+    assert record["accepted"] is False and record["raw"] == "[x: nan]"
+    stay = C.object_choice(5, OBJECTS, ROBOT, 1.0).to_dict()
+    assert stay["command"]["kind"] == "stay" and stay["fallbacks"][0]["rejected"] == 5

@@ -202,6 +202,8 @@ def assert_admissible(
     kinds: tuple[type, ...],
 ) -> None:
     assert isinstance(checked, Checked)
+    record = json.loads(json.dumps(checked.to_dict(), allow_nan=False))  # the log never breaks
+    assert record["command"]["kind"] == checked.command.kind
     command = checked.command
     assert isinstance(command, kinds), command
     user = constraints.workspace.user_position

@@ -28,9 +28,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from enum import Enum
-from typing import cast
+from typing import Any, ClassVar, cast
 
 import numpy as np
 
@@ -105,6 +105,8 @@ class Stay:
     position: Point | None = None
     speed_scale: float = 0.0
 
+    kind: ClassVar[str] = "stay"
+
 
 @dataclass(frozen=True)
 class GoToObject:
@@ -120,6 +122,8 @@ class GoToObject:
     index: int
     position: Point
     speed_scale: float
+
+    kind: ClassVar[str] = "go_to_object"
 
     @property
     def box_number(self) -> int:
@@ -139,6 +143,8 @@ class GoToPoint:
     point: Point
     speed_scale: float
 
+    kind: ClassVar[str] = "go_to_point"
+
 
 @dataclass(frozen=True)
 class GoToParking:
@@ -154,6 +160,8 @@ class GoToParking:
     point: Point
     speed_scale: float
     moved: bool = False
+
+    kind: ClassVar[str] = "go_to_parking"
 
 
 Command = Stay | GoToObject | GoToPoint | GoToParking
@@ -187,6 +195,47 @@ class Checked:
     def rules(self) -> tuple[Rule, ...]:
         """The rules that fired."""
         return tuple(f.rule for f in self.fallbacks)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready record for event logs and evaluations (non-finite numbers as text).
+
+        ``{"command": {"kind": ..., ...}, "fallbacks": [{"rule", "rejected", "used",
+        "detail"}], "accepted", "raw", "prompt", "latency_s"}``.
+        """
+        command = {"kind": self.command.kind, **_jsonable(asdict(self.command))}
+        return {
+            "command": command,
+            "accepted": self.accepted,
+            "fallbacks": [
+                {
+                    "rule": f.rule.value,
+                    "rejected": _jsonable(f.rejected),
+                    "used": _jsonable(f.used),
+                    "detail": f.detail,
+                }
+                for f in self.fallbacks
+            ],
+            "raw": self.raw,
+            "prompt": self.prompt,
+            "latency_s": self.latency_s,
+        }
+
+
+def _jsonable(value: Any) -> Any:
+    """``value`` with tuples as lists, enums as values, NaN/inf and unknown types as text."""
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(value, Enum):
+        return _jsonable(value.value)
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        return _jsonable(value.item())
+    return repr(value)[:300]
 
 
 _SPEED_SCALE: list[Callable[[float], float]] = []
