@@ -3,6 +3,7 @@ Policy compiler, against scripted test models (no network)."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections.abc import Sequence
 
@@ -101,6 +102,19 @@ def test_llm_decider_never_raises_and_never_invents(answer: str) -> None:
         assert f"{int(outcome.decision)}" in answer
 
 
+def test_async_decide() -> None:
+    llm = ScriptedLLM(["[2]", "nonsense", LLMConnectionError("down")])
+    decider = LLMDecider(llm)
+
+    async def run() -> list[Decision | None]:
+        return [(await decider.adecide(STATES[i].context)).decision for i in range(3)]
+
+    assert asyncio.run(run()) == [D, None, None]
+    policy = PolicyDecider()
+    ctx = STATES[0].context.with_condition(CONDITION)
+    assert asyncio.run(policy.adecide(ctx)).decision is policy.decide(ctx).decision is C
+
+
 def test_llm_decider_evaluation_reports_tokens_and_latency() -> None:
     def answer(messages: Sequence[ChatMessage], structured: StructuredOutput | None) -> LLMResponse:
         picking = "trying to pick up" in messages[-1].content
@@ -155,6 +169,7 @@ def test_structured_compile_uses_the_policy_schema() -> None:
         json.dumps({"rules": [{"decision": "dance"}]}),
         json.dumps({"rules": [], "default": "wait", "extra": True}),
         json.dumps({"rules": [{"decision": "wait", "when": {"distance_max_m": -1}}]}),
+        "[" * 100_000,  # deep nesting: json raises RecursionError
         LLMTimeoutError("slow"),
     ],
 )

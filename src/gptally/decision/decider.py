@@ -87,6 +87,10 @@ class Decider(abc.ABC):
     def decide(self, context: DecisionContext) -> DecisionOutcome:
         """Decide in ``context``; never raises for a valid context."""
 
+    async def adecide(self, context: DecisionContext) -> DecisionOutcome:
+        """:meth:`decide` for asyncio callers (deciders that wait on a model override it)."""
+        return self.decide(context)
+
 
 class ContextRulesDecider(Decider):
     """Prompt 3's no-condition context rules, ignoring any condition text (a baseline)."""

@@ -74,7 +74,7 @@ def compile_condition_with_llm(text: str, llm: LLM) -> CompileResult:
             raise ValueError("the answer is not a JSON object")
         payload["source_text"] = text
         policy = Policy.model_validate(payload)
-    except (ValidationError, ValueError, TypeError) as error:
+    except (ValidationError, ValueError, TypeError, RecursionError) as error:
         reason = f"the model's policy was invalid: {str(error).splitlines()[0][:200]}"
         return _failed(text, reason)
     except Exception as error:  # backend failure

@@ -18,7 +18,7 @@ from gptally.decision.context import DecisionContext
 from gptally.decision.decider import Decider, DecisionOutcome
 from gptally.decision.decision import Decision, TaskAction
 from gptally.errors import ParseError
-from gptally.llm.base import LLM, ChatMessage
+from gptally.llm.base import LLM, ChatMessage, LLMResponse
 
 __all__ = [
     "PROMPT3_VERSION",
@@ -192,16 +192,30 @@ class LLMDecider(Decider):
         """Ask the model; any failure is *no answer* (never raises)."""
         start = time.perf_counter()
         try:
-            messages = _messages(context)
-            response = self.llm.complete(messages)
+            response = self.llm.complete(_messages(context))
         except Exception as error:  # backend down, timeout, bug: no answer
-            return DecisionOutcome(
-                None,
-                self.kind,
-                "no-answer",
-                latency_s=time.perf_counter() - start,
-                reason=f"model request failed: {type(error).__name__}: {error}"[:300],
-            )
+            return self._failed(error, start)
+        return self._outcome(response, start)
+
+    async def adecide(self, context: DecisionContext) -> DecisionOutcome:
+        """:meth:`decide` with the backend's ``acomplete`` (never raises)."""
+        start = time.perf_counter()
+        try:
+            response = await self.llm.acomplete(_messages(context))
+        except Exception as error:  # backend down, timeout, bug: no answer
+            return self._failed(error, start)
+        return self._outcome(response, start)
+
+    def _failed(self, error: Exception, start: float) -> DecisionOutcome:
+        return DecisionOutcome(
+            None,
+            self.kind,
+            "no-answer",
+            latency_s=time.perf_counter() - start,
+            reason=f"model request failed: {type(error).__name__}: {error}"[:300],
+        )
+
+    def _outcome(self, response: LLMResponse, start: float) -> DecisionOutcome:
         latency = time.perf_counter() - start
         text = response.text if isinstance(response.text, str) else str(response.text)
         prompt_tokens, completion_tokens = response.prompt_tokens, response.completion_tokens
