@@ -514,6 +514,35 @@ def test_async_client_survives_a_new_event_loop(llm_server: LoopbackServer) -> N
     asyncio.run(close())
 
 
+fault_replies = st.one_of(
+    st.builds(Reply, status=st.sampled_from([400, 401, 404, 408, 422, 429, 500, 502, 503])),
+    st.just(Reply(drop=True)),
+    st.builds(Reply, body=st.binary(max_size=40)),
+    st.builds(Reply, body=st.sampled_from([[], {}, chat_completion(choices=[]), "prose"])),
+    st.builds(lambda text: Reply(body=chat_completion(text)), st.text(max_size=30)),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(script=st.lists(fault_replies, min_size=1, max_size=5), max_retries=st.integers(0, 3))
+def test_any_fault_sequence_ends_in_a_documented_outcome_in_bounded_time(
+    script: list[Reply], max_retries: int
+) -> None:
+    with LoopbackServer(*script, Reply(status=503)) as server:
+        llm = make_llm(server, max_retries=max_retries, backoff_s=0.001, max_backoff_s=0.01)
+        start = time.monotonic()
+        try:
+            response = llm.complete(MESSAGES)
+        except LLMError:
+            response = None
+        elapsed = time.monotonic() - start
+        llm.close()
+        assert len(server.requests) <= max_retries + 1
+    assert elapsed <= llm.max_elapsed_s
+    if response is not None:
+        assert isinstance(response.text, str)
+
+
 # -- pure parts, as properties --------------------------------------------------------------
 
 json_values = st.recursive(
