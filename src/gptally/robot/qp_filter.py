@@ -33,10 +33,10 @@ solver failure return ``dq = 0`` (stop) with the reason in the :class:`FilterRes
 from __future__ import annotations
 
 import math
+import operator
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any, Final, Protocol
+from typing import Any, Final, NamedTuple, Protocol
 
 import numpy as np
 import scipy.sparse as sparse
@@ -140,14 +140,15 @@ class BarrierModel(Protocol):
     ) -> NDArray[np.float64]: ...
 
 
-@dataclass(frozen=True, slots=True)
-class Barrier:
+class Barrier(NamedTuple):
     """One arm/person pair for the distance barrier.
+
+    A ``NamedTuple`` (cheap to build every control cycle).
 
     Attributes:
         link_index: index of the robot primitive (``UR5e.link_names``) carrying the point.
-        robot_point: robot witness point in the base frame, shape ``(3,)`` [m].
-        normal: unit vector from the person's witness point to the robot's, ``(3,)``.
+        robot_point: robot witness point in the base frame, 3 values [m].
+        normal: unit vector from the person's witness point to the robot's, 3 values.
             It is normalised by the filter; a zero vector is invalid input.
         distance: distance between the two witness points [m] (negative when the
             primitives overlap).
@@ -159,9 +160,8 @@ class Barrier:
     distance: float
 
 
-@dataclass(frozen=True, slots=True)
-class FilterResult:
-    """Outcome of one filter call.
+class FilterResult(NamedTuple):
+    """Outcome of one filter call (a ``NamedTuple``).
 
     Attributes:
         dq: the joint velocity to command, shape ``(n,)`` [rad/s]; zeros when not found.
@@ -187,7 +187,7 @@ class FilterResult:
     active: tuple[str, ...] = ()
     reason: str = ""
     iterations: int = 0
-    dropped: int = field(default=0)
+    dropped: int = 0
 
 
 class SafetyFilter:
@@ -249,15 +249,34 @@ class SafetyFilter:
         self._joint_names = tuple(self.model.joint_names)
         self._link_names = tuple(self.model.link_names)
         self._rows_buffer = np.zeros((max_barriers, n))
+        self._lower_list = self._lower.tolist()
+        self._upper_list = self._upper.tolist()
+        self._vmax_list = self._vmax.tolist()
+        self._neg_vmax_list = [-v for v in self._vmax_list]
+        self._inner_low = (self._lower + self._vmax * self.dt).tolist()
+        self._inner_high = (self._upper - self._vmax * self.dt).tolist()
+        self._points: list[tuple[float, float, float]] = []
+        self._velocity_names = [f"velocity:{name}" for name in self._joint_names]
+        self._position_names = [f"position:{name}" for name in self._joint_names]
+        self._barrier_names = [
+            [f"barrier[{i}]:{link}" for link in self._link_names] for i in range(max_barriers)
+        ]
+        # UR5e (or any model offering them): the world-frame joint Jacobian and the joint
+        # carrying each link, for building the barrier rows in one product
+        self._world_jacobian = getattr(self.model, "_world_jacobian", None)
+        self._last_joint: tuple[int, ...] = tuple(getattr(self.model, "link_joints", ()))
+        if self._world_jacobian is not None and len(self._last_joint) != len(self._link_names):
+            self._world_jacobian = None
         self._neg_vmax = -self._vmax
         self._upper_dt = self._upper / self.dt
         self._lower_dt = self._lower / self.dt
         self._inf = 1e30
         self._l = np.full(n + max_barriers, -self._inf)
         self._u = np.full(n + max_barriers, self._inf)
+        self._box_low = self._l[:n]  # views: the first n constraint rows are the box
+        self._box_high = self._u[:n]
         self._used_rows = max_barriers
-        # UR5e offers an unchecked batch row computation (inputs are checked here)
-        self._fast_rows = getattr(self.model, "_projected_rows", None)
+
         self._qpsolvers_name: str | None = None
         self._osqp: Any = None
         if solver.startswith("qpsolvers:"):
@@ -360,26 +379,35 @@ class SafetyFilter:
     def _filter(
         self, q: ArrayLike, dq_ref: ArrayLike, barriers: Sequence[Barrier], start: float
     ) -> FilterResult:
-        # Written for the control loop: few numpy calls, buffers reused. The first n
-        # entries of self._l / self._u are the joint box, the next ones the barriers.
+        # Written for the control loop. With 6 joints and a handful of barriers, plain
+        # Python floats beat small numpy calls (about 1 us each), so the bookkeeping is
+        # done on lists and numpy is used for the few matrix products.
         n = self._n
         q_arr = np.asarray(q, dtype=np.float64)
         ref = np.asarray(dq_ref, dtype=np.float64)
         if q_arr.shape != (n,) or ref.shape != (n,):
             return self._stop(start, "invalid_input", f"q and dq_ref must have shape ({n},)")
-        if not math.isfinite(float(q_arr @ q_arr + ref @ ref)):
+        q_list = q_arr.tolist()
+        ref_list = ref.tolist()
+        if not math.isfinite(sum(q_list) + sum(ref_list)):
             return self._stop(start, "invalid_input", "q or dq_ref contains NaN or inf")
 
         # joint box over one step; a joint outside its range may stay or move back
-        low, high = self._l, self._u
-        box_low, box_high = low[:n], high[:n]
-        q_dt = q_arr * (1.0 / self.dt)
-        np.subtract(self._lower_dt, q_dt, out=box_low)
-        np.minimum(box_low, 0.0, out=box_low)
-        np.maximum(box_low, self._neg_vmax, out=box_low)
-        np.subtract(self._upper_dt, q_dt, out=box_high)
-        np.maximum(box_high, 0.0, out=box_high)
-        np.minimum(box_high, self._vmax, out=box_high)
+        inner = zip(self._inner_low, q_list, self._inner_high, strict=True)
+        if all(lo <= x <= hi for lo, x, hi in inner):
+            # every joint at least one full-speed step from its limits: the speed box
+            box_low, box_high = self._neg_vmax_list, self._vmax_list
+        else:
+            inv_dt = 1.0 / self.dt
+            box_low = [
+                max(-v, min((lo - x) * inv_dt, 0.0))
+                for lo, x, v in zip(self._lower_list, q_list, self._vmax_list, strict=True)
+            ]
+            box_high = [
+                min(v, max((hi - x) * inv_dt, 0.0))
+                for hi, x, v in zip(self._upper_list, q_list, self._vmax_list, strict=True)
+            ]
+        passes = all(lo <= r <= hi for lo, r, hi in zip(box_low, ref_list, box_high, strict=True))
 
         # barriers -> rows n^T J_p(q) and bounds -gamma (d - d_min)
         count = len(barriers)
@@ -389,53 +417,73 @@ class SafetyFilter:
             barriers = sorted(barriers, key=lambda b: float(b.distance))[: self.max_barriers]
             count = self.max_barriers
         links: list[int] = []
+        bounds: list[float] = []
+        distances: list[float] = []
         if count:
-            links = [int(b.link_index) for b in barriers]
-            geometry = np.array([(b.robot_point, b.normal) for b in barriers], dtype=np.float64)
-            distances = np.array([float(b.distance) for b in barriers])
-            if geometry.shape != (count, 2, 3):
-                return self._stop(start, "invalid_input", "a barrier field has a wrong shape")
-            points, normals = geometry[:, 0], geometry[:, 1]
-            lengths2 = np.einsum("ij,ij->i", normals, normals)
-            if not math.isfinite(float(np.einsum("ijk,ijk->", geometry, geometry))) or not (
-                math.isfinite(float(distances @ distances))
-            ):
-                return self._stop(start, "invalid_input", "a barrier contains NaN or inf", dropped)
-            if float(lengths2.min()) < 1e-18:
-                return self._stop(start, "invalid_input", "a barrier normal is zero", dropped)
-            if min(links) < 0 or max(links) >= len(self._link_names):
-                return self._stop(
-                    start, "invalid_input", "a barrier link index is unknown", dropped
-                )
-            normals = normals / np.sqrt(lengths2)[:, None]
-            rows = self._rows(q_arr, links, points, normals)
-            bounds = distances - self.d_min
-            bounds *= -self.gamma
-            # passthrough: the reference already satisfies every constraint
-            passes = bool((rows @ ref >= bounds).all())
+            wrenches: list[float] = []  # count x 6, flat
+            gamma, d_min, n_links = self.gamma, self.d_min, len(self._link_names)
+            generic = self._world_jacobian is None
+            self._points = []
+            try:
+                for barrier in barriers:
+                    link = operator.index(barrier.link_index)
+                    px, py, pz = _three(barrier.robot_point)
+                    nx, ny, nz = _three(barrier.normal)
+                    d = float(barrier.distance)
+                    length = math.sqrt(nx * nx + ny * ny + nz * nz)
+                    if not math.isfinite(px + py + pz + length + d):
+                        return self._stop(
+                            start, "invalid_input", "a barrier contains NaN or inf", dropped
+                        )
+                    if length < 1e-9:
+                        return self._stop(
+                            start, "invalid_input", "a barrier normal is zero", dropped
+                        )
+                    if not 0 <= link < n_links:
+                        return self._stop(
+                            start, "invalid_input", f"unknown barrier link index {link}", dropped
+                        )
+                    nx, ny, nz = nx / length, ny / length, nz / length
+                    # [n, p x n]: the barrier row is this "wrench" times the world Jacobian
+                    wrenches += (
+                        nx,
+                        ny,
+                        nz,
+                        py * nz - pz * ny,
+                        pz * nx - px * nz,
+                        px * ny - py * nx,
+                    )
+                    links.append(link)
+                    if generic:
+                        self._points.append((px, py, pz))
+                    distances.append(d)
+                    bounds.append(-gamma * (d - d_min))
+            except (TypeError, ValueError, AttributeError) as error:
+                return self._stop(start, "invalid_input", f"malformed barrier: {error}", dropped)
+            rows = self._rows(q_arr, links, wrenches)
+            if passes:
+                passes = all(r >= b for r, b in zip((rows @ ref).tolist(), bounds, strict=True))
         else:
             rows = self._rows_buffer[:0]
-            bounds = rows[:, 0]
-            distances = bounds
-            passes = True
-        if passes and (ref >= box_low).all() and (ref <= box_high).all():
+
+        if passes:  # the reference already satisfies every constraint
             return FilterResult(
-                dq=ref.copy(),
-                found=True,
-                status="passthrough",
-                solve_time=time.perf_counter() - start,
-                dropped=dropped,
+                ref.copy(), True, "passthrough", time.perf_counter() - start, dropped=dropped
             )
 
+        low_arr = self._box_low
+        high_arr = self._box_high
+        low_arr[:] = box_low
+        high_arr[:] = box_high
         if self._osqp is not None:
             x, status, reason, iterations = self._solve_osqp(ref, rows, bounds)
         else:
             x, status, reason, iterations = self._solve_qpsolvers(
-                ref, box_low, box_high, rows, bounds
+                ref, low_arr, high_arr, rows, bounds
             )
         if x is None:
             if status == "infeasible" and count:
-                closest = int(np.argmin(distances))
+                closest = min(range(count), key=distances.__getitem__)
                 reason += (
                     f" (closest pair: {self._link_names[links[closest]]} at "
                     f"{distances[closest]:.3f} m, d_min {self.d_min:.3f} m)"
@@ -443,15 +491,16 @@ class SafetyFilter:
             return self._stop(start, status, reason, dropped)
 
         # enforce the box exactly, then check the barriers on what will be commanded
-        np.clip(x, box_low, box_high, out=x)
-        rates = rows @ x
+        np.maximum(x, low_arr, out=x)
+        np.minimum(x, high_arr, out=x)
+        rates = (rows @ x).tolist() if count else []
         result_status = "solved"
-        if count and not (rates >= bounds).all():
+        if not all(r >= b for r, b in zip(rates, bounds, strict=True)):
             # An inaccurate answer: keep its direction, scaled to the largest t in [0, 1]
             # with t * rates >= bounds (the box holds 0, so t * x stays in the box).
             t = _largest_safe_scale(rates, bounds)
             if t is None:
-                violation = float(np.max(bounds - rates))
+                violation = max(b - r for r, b in zip(rates, bounds, strict=True))
                 return self._stop(
                     start,
                     "constraint_violation",
@@ -460,37 +509,44 @@ class SafetyFilter:
                     dropped,
                 )
             x *= t
-            rates *= t
+            rates = [t * r for r in rates]
             result_status = "scaled"
         return FilterResult(
-            dq=x,
-            found=True,
-            status=result_status,
-            solve_time=time.perf_counter() - start,
-            active=self._active(x, box_low, box_high, rates, bounds, links),
-            iterations=iterations,
-            dropped=dropped,
+            x,
+            True,
+            result_status,
+            time.perf_counter() - start,
+            self._active(x.tolist(), box_low, box_high, rates, bounds, links),
+            "",
+            iterations,
+            dropped,
         )
 
     def _rows(
-        self,
-        q: NDArray[np.float64],
-        links: list[int],
-        points: NDArray[np.float64],
-        normals: NDArray[np.float64],
+        self, q: NDArray[np.float64], links: list[int], wrenches: list[float]
     ) -> NDArray[np.float64]:
-        if self._fast_rows is not None:
-            rows: NDArray[np.float64] = self._fast_rows(q, links, points, normals)
+        """Barrier rows ``n_i^T J_p_i(q)`` from the flat ``[n, p x n]`` of each pair."""
+        w = np.array(wrenches).reshape(len(links), 6)
+        if self._world_jacobian is not None:
+            # UR5e: world-frame joint Jacobian (each joint's twist at the base origin)
+            rows: NDArray[np.float64] = w @ self._world_jacobian(q)
+            last, n = self._last_joint, self._n
+            for i, link in enumerate(links):
+                joint = last[link]
+                if joint < n - 1:
+                    rows[i, joint + 1 :] = 0.0  # joints beyond the link do not move it
             return rows
+        # any other model computes its own rows
         return np.asarray(
-            self.model.projected_point_jacobians(q, links, points, normals), dtype=np.float64
+            self.model.projected_point_jacobians(q, links, np.array(self._points), w[:, :3]),
+            dtype=np.float64,
         )
 
     def _solve_osqp(
         self,
         ref: NDArray[np.float64],
         rows: NDArray[np.float64],
-        bounds: NDArray[np.float64],
+        bounds: list[float],
     ) -> tuple[NDArray[np.float64] | None, str, str, int]:
         n, count = self._n, rows.shape[0]
         low, high, data = self._l, self._u, self._a_data
@@ -538,18 +594,19 @@ class SafetyFilter:
         box_low: NDArray[np.float64],
         box_high: NDArray[np.float64],
         rows: NDArray[np.float64],
-        bounds: NDArray[np.float64],
+        bounds: list[float],
     ) -> tuple[NDArray[np.float64] | None, str, str, int]:
         import qpsolvers
 
         n = self._n
+        count = rows.shape[0]
         problem = qpsolvers.Problem(
             P=np.eye(n),
             q=-ref,
-            G=-rows if rows.shape[0] else None,
-            h=-(bounds + self.margin) if rows.shape[0] else None,
-            lb=box_low,
-            ub=box_high,
+            G=-rows if count else None,
+            h=-(np.asarray(bounds) + self.margin) if count else None,
+            lb=box_low.copy(),
+            ub=box_high.copy(),
         )
         solution = qpsolvers.solve_problem(problem, solver=str(self._qpsolvers_name))
         if solution.found and solution.x is not None and np.isfinite(solution.x).all():
@@ -564,23 +621,28 @@ class SafetyFilter:
 
     def _active(
         self,
-        x: NDArray[np.float64],
-        box_low: NDArray[np.float64],
-        box_high: NDArray[np.float64],
-        rates: NDArray[np.float64],
-        bounds: NDArray[np.float64],
-        links: Sequence[int],
+        x: list[float],
+        box_low: list[float],
+        box_high: list[float],
+        rates: list[float],
+        bounds: list[float],
+        links: list[int],
     ) -> tuple[str, ...]:
         tol = 1e-6 + 2.0 * self.margin
         names: list[str] = []
-        at_low = x <= box_low + tol
-        at_high = x >= box_high - tol
-        for j in np.flatnonzero(at_low | at_high):
-            bound = box_low[j] if at_low[j] else box_high[j]
-            kind = "velocity" if abs(abs(bound) - self._vmax[j]) <= tol else "position"
-            names.append(f"{kind}:{self._joint_names[j]}")
-        for i in np.flatnonzero(rates <= bounds + tol):
-            names.append(f"barrier[{i}]:{self._link_names[links[int(i)]]}")
+        vmax = self._vmax_list
+        for j, (value, low, high) in enumerate(zip(x, box_low, box_high, strict=True)):
+            if value <= low + tol:
+                bound = -low
+            elif value >= high - tol:
+                bound = high
+            else:
+                continue
+            velocity = abs(bound - vmax[j]) <= tol
+            names.append(self._velocity_names[j] if velocity else self._position_names[j])
+        for i, (rate, bound) in enumerate(zip(rates, bounds, strict=True)):
+            if rate <= bound + tol:
+                names.append(self._barrier_names[i][links[i]])
         return tuple(names)
 
     def __repr__(self) -> str:
@@ -597,10 +659,10 @@ def _positive(name: str, value: float) -> float:
     return number
 
 
-def _largest_safe_scale(rates: NDArray[np.float64], bounds: NDArray[np.float64]) -> float | None:
+def _largest_safe_scale(rates: Sequence[float], bounds: Sequence[float]) -> float | None:
     """Largest t in [0, 1] with t * rates >= bounds, or None when there is none."""
     high, low = 1.0, 0.0
-    for rate, bound in zip(rates.tolist(), bounds.tolist(), strict=True):
+    for rate, bound in zip(rates, bounds, strict=True):
         if rate > 0.0:
             low = max(low, bound / rate)
         elif rate < 0.0:
@@ -608,6 +670,13 @@ def _largest_safe_scale(rates: NDArray[np.float64], bounds: NDArray[np.float64])
         elif bound > 0.0:
             return None
     return high if low <= high else None
+
+
+def _three(value: ArrayLike) -> tuple[float, float, float]:
+    """Three floats from an array or a sequence (raises TypeError/ValueError otherwise)."""
+    items: Any = value.tolist() if isinstance(value, np.ndarray) else list(value)  # type: ignore[arg-type]
+    x, y, z = items
+    return float(x), float(y), float(z)
 
 
 def _check_qpsolvers_backend(name: str) -> str:

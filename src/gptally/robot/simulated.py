@@ -37,6 +37,20 @@ DEFAULT_NOMINAL_SPEED: Final = 0.1
 
 _Mode = Literal["idle", "joint", "cartesian", "target"]
 
+try:  # eigenpy ships with pinocchio; its LDLT has less call overhead than numpy's solve
+    from eigenpy import LDLT as _LDLT  # type: ignore[import-untyped]
+
+    def _solve_spd(matrix: NDArray[np.float64], rhs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Solve ``matrix @ x = rhs`` for a symmetric positive definite ``matrix``."""
+        solution: NDArray[np.float64] = _LDLT(matrix).solve(rhs)
+        return solution
+
+except ImportError:  # pragma: no cover - eigenpy missing
+
+    def _solve_spd(matrix: NDArray[np.float64], rhs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Solve ``matrix @ x = rhs`` for a symmetric positive definite ``matrix``."""
+        return np.asarray(np.linalg.solve(matrix, rhs), dtype=np.float64)
+
 
 def _unit_scale(value: float) -> float:
     scale = finite_scalar("speed_scale", value)
@@ -91,6 +105,13 @@ class SimulatedArm:
         self._upper = np.asarray(self.model.upper)
         self._vmax = np.asarray(self.model.velocity_limit)
         self._damping_matrix = (self.damping**2) * np.eye(6)
+        self._vmax_list = self._vmax.tolist()
+        self._neg_vmax = -self._vmax
+        self._lower_list = self._lower.tolist()
+        self._upper_list = self._upper.tolist()
+        self._twist = np.zeros(6)
+        self._inner_low = (self._lower + self._vmax * self.dt).tolist()
+        self._inner_high = (self._upper - self._vmax * self.dt).tolist()
         self._q = np.zeros(6)
         self._dq = np.zeros(6)
         self._tcp_velocity = np.zeros(3)
@@ -245,26 +266,29 @@ class SimulatedArm:
         """
         period = self.dt if dt is None else self._positive("dt", dt)
         dq = self._velocity_command(period)
-        if dq.any():
-            self._tcp_velocity = self.model.tcp_jacobian(self._q)[:3] @ dq
-        else:
+        if self._mode == "idle" or self._scale <= 0.0:
             self._tcp_velocity = np.zeros(3)
+        else:
+            self._tcp_velocity = self.model.tcp_jacobian(self._q)[:3] @ dq
         q = self._q + dq * period
-        np.clip(q, self._lower, self._upper, out=q)  # only rounding can reach this
+        np.minimum(q, self._upper, out=q)  # only rounding can reach the limits here
+        np.maximum(q, self._lower, out=q)
         self._q = q
         self._dq = dq
         self._time += period
         return JointState(q=q.copy(), dq=dq.copy(), stamp=self._time)
 
     def _velocity_command(self, dt: float) -> NDArray[np.float64]:
+        # Written for speed (one call per simulated cycle): scalar math where numpy's
+        # per-call overhead would dominate on 3- and 6-vectors.
         mode, scale = self._mode, self._scale
         if mode == "idle" or scale <= 0.0:
             return np.zeros(6)
         if mode == "joint":
             dq = self._joint_velocity * scale
-            ratio = float(np.max(np.abs(dq) / self._vmax))
+            ratio = max(abs(v) / m for v, m in zip(dq.tolist(), self._vmax_list, strict=True))
             if ratio > 1.0:
-                dq = dq / ratio  # keep the direction
+                dq /= ratio  # keep the direction
             return self._clip_to_limits(dq, dt)
 
         q = self._q
@@ -272,32 +296,54 @@ class SimulatedArm:
         jac = self.model.tcp_jacobian(q)
         if mode == "target":
             error = self._target - pose[:3, 3]
-            distance = float(np.linalg.norm(error))
+            distance = math.sqrt(float(error @ error))
             cap = self._target_speed * scale
             speed = min(cap, self.position_gain * distance)
             linear = error * (speed / distance) if distance > 0.0 else np.zeros(3)
         else:
             linear = self._velocity * scale
-            cap = float(np.linalg.norm(linear))
-        angular = self.orientation_gain * scale * pin.log3(self._hold @ pose[:3, :3].T)
+            cap = math.sqrt(float(linear @ linear))
+        twist = self._twist
+        twist[:3] = linear
+        angular = pin.log3(self._hold @ pose[:3, :3].T)
+        gain = self.orientation_gain * scale
+        angular_norm = gain * math.sqrt(float(angular @ angular))
         angular_cap = self.max_angular_speed * scale
-        angular_norm = float(np.linalg.norm(angular))
         if angular_norm > angular_cap:
-            angular *= angular_cap / angular_norm
-        twist = np.concatenate((linear, angular))
+            gain *= angular_cap / angular_norm
+        twist[3:] = angular
+        twist[3:] *= gain
         # damped least squares: dq = J^T (J J^T + lambda^2 I)^-1 twist
-        dq = jac.T @ np.linalg.solve(jac @ jac.T + self._damping_matrix, twist)
+        gram = jac @ jac.T
+        gram += self._damping_matrix
+        dq = jac.T @ _solve_spd(gram, twist)
         dq = self._clip_to_limits(dq, dt)
-        tcp_speed = float(np.linalg.norm(jac[:3] @ dq))
+        v = jac[:3] @ dq
+        tcp_speed = math.sqrt(float(v @ v))
         if tcp_speed > cap:
             dq *= cap / tcp_speed  # the TCP never outruns speed * scale
         return dq
 
     def _clip_to_limits(self, dq: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
         """Clip to the speed limits and to the position range reachable in ``dt``."""
+        if dt == self.dt:
+            inner_low, inner_high = self._inner_low, self._inner_high
+        else:
+            inner_low = [
+                lo + v * dt for lo, v in zip(self._lower_list, self._vmax_list, strict=True)
+            ]
+            inner_high = [
+                hi - v * dt for hi, v in zip(self._upper_list, self._vmax_list, strict=True)
+            ]
+        inner = zip(inner_low, self._q.tolist(), inner_high, strict=True)
+        if all(lo <= x <= hi for lo, x, hi in inner):
+            # every joint at least one full-speed step from its limits
+            np.minimum(dq, self._vmax, out=dq)
+            np.maximum(dq, self._neg_vmax, out=dq)
+            return dq
         low = np.maximum(-self._vmax, (self._lower - self._q) / dt)
         high = np.minimum(self._vmax, (self._upper - self._q) / dt)
-        return np.clip(dq, low, high)
+        return np.minimum(np.maximum(dq, low), high)
 
     def __repr__(self) -> str:
         return f"SimulatedArm(rate={self.rate!r}, mode={self._mode!r}, time={self._time:.4f})"

@@ -438,6 +438,19 @@ class UR5e:
         rows *= self._column_mask[links]
         return rows
 
+    def _world_jacobian(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """pinocchio's WORLD joint Jacobian at ``q`` (each joint's twist at the base
+        origin, linear rows first), the internal buffer: read it, do not keep it.
+
+        ``q`` must be a finite float array of shape (6,): the caller has checked it."""
+        key = q.tobytes()
+        if key != self._q_key:
+            pin.computeJointJacobians(self.model, self._data, q)
+            self._q_key = key
+            self._placements_valid = False
+        jac: NDArray[np.float64] = self._data.J
+        return jac
+
     def _check_points(
         self, link_indices: Sequence[int] | NDArray[np.int_], points: ArrayLike
     ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:

@@ -1,0 +1,148 @@
+"""Benchmark: the warm-started QP safety filter vs a cold qpsolvers call, side by side.
+
+Scenario: the UR5e closes in on a hand below its gripper; every cycle the reference
+joint velocity drives the TCP down (against the barrier), so the filter has to solve
+(no passthrough). Each cycle runs, on the same data and in the same loop:
+
+* ``warm``: ``SafetyFilter.filter(q, dq_ref, barriers)`` (the whole call: input checks,
+  barrier rows from pinocchio, OSQP update + warm-started solve, result check);
+* ``cold``: ``qpsolvers.solve_qp(P, q, G, h, lb, ub, solver="osqp")`` on the same QP
+  (a fresh OSQP setup every time), with the rows computed outside the timing.
+
+Also printed: the passthrough path, the kinematics calls the safety cycle makes, and the
+time of one small numpy operation as a gauge of the machine's load during the run.
+
+Usage: python benchmarks/qp_filter.py [--cycles N] [--barriers K] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+import warnings
+from collections.abc import Callable
+
+import numpy as np
+import qpsolvers
+
+from gptally.robot import Barrier, SafetyFilter, UR5e
+
+
+def _stats(samples: list[float]) -> dict[str, float]:
+    us = np.asarray(samples) * 1e6
+    return {"median_us": float(np.median(us)), "p99_us": float(np.percentile(us, 99))}
+
+
+def _per_call(func: Callable[[], object], number: int = 2000, repeat: int = 5) -> float:
+    best = math.inf
+    for _ in range(repeat):
+        start = time.perf_counter()
+        for _ in range(number):
+            func()
+        best = min(best, (time.perf_counter() - start) / number)
+    return best * 1e6
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--cycles", type=int, default=3000)
+    parser.add_argument("--barriers", type=int, default=3, help="arm/person pairs per cycle")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    warnings.filterwarnings("ignore")  # qpsolvers' dense-to-sparse conversion notices
+
+    model = UR5e()
+    flt = SafetyFilter(model, max_barriers=max(8, args.barriers))
+    gripper, forearm, wrist = 6, 2, 4
+    links = [gripper, forearm, wrist][: args.barriers] + [gripper] * max(0, args.barriers - 3)
+    rng = np.random.default_rng(0)
+
+    warm: list[float] = []
+    cold: list[float] = []
+    passthrough: list[float] = []
+    statuses: dict[str, int] = {}
+    mismatch = 0.0
+    for i in range(args.cycles):
+        q = np.array(model.home) + 0.05 * np.sin(0.002 * i + np.arange(6))
+        caps = model.capsules(q)
+        pairs = []
+        for k, link in enumerate(links):
+            point = 0.5 * (caps.a[link] + caps.b[link])
+            normal = np.array([0.0, 0.0, 1.0]) + 0.1 * rng.standard_normal(3)
+            pairs.append(Barrier(link, point, normal / np.linalg.norm(normal), 0.12 + 0.05 * k))
+        down = np.linalg.pinv(model.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.4])
+        ref = down + 0.01 * rng.standard_normal(6)
+
+        start = time.perf_counter()
+        result = flt.filter(q, ref, pairs)
+        warm.append(time.perf_counter() - start)
+        statuses[result.status] = statuses.get(result.status, 0) + 1
+
+        # the same QP, cold, through qpsolvers (rows built outside the timing)
+        rows = np.array(
+            [p.normal @ model.point_jacobian(q, p.link_index, p.robot_point) for p in pairs]
+        )
+        bounds = np.array([-flt.gamma * (p.distance - flt.d_min) for p in pairs]) + flt.margin
+        low = np.maximum(-model.velocity_limit, np.minimum((model.lower - q) / flt.dt, 0.0))
+        high = np.minimum(model.velocity_limit, np.maximum((model.upper - q) / flt.dt, 0.0))
+        start = time.perf_counter()
+        x = qpsolvers.solve_qp(np.eye(6), -ref, -rows, -bounds, lb=low, ub=high, solver="osqp")
+        cold.append(time.perf_counter() - start)
+        if x is not None and result.found:
+            mismatch = max(mismatch, float(np.max(np.abs(x - result.dq))))
+
+        start = time.perf_counter()
+        flt.filter(q, np.zeros(6), pairs[:1])
+        passthrough.append(time.perf_counter() - start)
+
+    q = np.array(model.home)
+    qs = np.array(model.home) + 0.1 * rng.standard_normal((4096, 6))
+    counter = iter(range(10**12))
+
+    def fresh_q() -> np.ndarray:
+        return qs[next(counter) % 4096]
+
+    a, b = np.ones(6), np.ones(6)
+    kinematics = {
+        "forward_kinematics_us": _per_call(lambda: model.forward_kinematics(fresh_q())),
+        "jacobian_us": _per_call(lambda: model.jacobian(fresh_q())),
+        "capsules_us": _per_call(lambda: model.capsules(fresh_q())),
+        "fk_plus_capsules_us": _per_call(
+            lambda: (lambda x: (model.forward_kinematics(x), model.capsules(x)))(fresh_q())
+        ),
+        "point_jacobian_us": _per_call(lambda: model.point_jacobian(q, 6, np.zeros(3))),
+    }
+    report = {
+        "cycles": args.cycles,
+        "barriers": args.barriers,
+        "warm": _stats(warm),
+        "cold_qpsolvers_osqp": _stats(cold),
+        "passthrough": _stats(passthrough),
+        "speedup_median": float(np.median(cold) / np.median(warm)),
+        "statuses": statuses,
+        "max_abs_difference_rad_s": mismatch,
+        "kinematics": kinematics,
+        "numpy_add_6_us": _per_call(lambda: np.add(a, b), number=20000),
+    }
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"QP safety filter, {args.cycles} cycles, {args.barriers} barrier(s), side by side")
+    for name in ("warm", "cold_qpsolvers_osqp", "passthrough"):
+        s = report[name]
+        assert isinstance(s, dict)
+        print(f"  {name:22s} median {s['median_us']:8.1f} us   p99 {s['p99_us']:8.1f} us")
+    print(f"  speed-up (median)      {report['speedup_median']:.1f}x")
+    print(f"  statuses               {statuses}")
+    print(f"  max |dq_warm - dq_cold| {mismatch:.2e} rad/s")
+    print("UR5e kinematics (new q each call, best of 5)")
+    for name, value in kinematics.items():
+        print(f"  {name:22s} {value:8.1f} us")
+    print(f"load gauge: np.add on 6 floats takes {report['numpy_add_6_us']:.2f} us")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
