@@ -252,6 +252,12 @@ def _default_speed_scale(si: float) -> float:
 
 def safe_point(value: object) -> Point | None:
     """``value`` as a finite ``(x, y, z)``, or ``None`` (never raises)."""
+    if type(value) is tuple and len(value) == 3:  # fast path: already three floats
+        x, y, z = value
+        if type(x) is float and type(y) is float and type(z) is float:
+            if math.isfinite(x) and math.isfinite(y) and math.isfinite(z):
+                return value
+            return None
     if value is None or isinstance(value, (str, bytes)):
         return None
     try:
