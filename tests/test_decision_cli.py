@@ -25,6 +25,8 @@ def test_eval_decision_json_offline(capsys: pytest.CaptureFixture[str]) -> None:
     assert {"accuracy", "balanced_accuracy", "contradictory_states", "uncovered_states"} <= set(
         first
     )
+    assert first["policy"].startswith("change objective when 1 block left")
+    assert any(f.startswith("infeasible:") for f in adjustment["conditions"][1]["findings"])
     assert 0.0 <= out["overall"]["balanced_accuracy"] <= 1.0
     assert 0.0 < out["overall"]["median_latency_s"] < 0.01
 

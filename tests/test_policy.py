@@ -368,6 +368,17 @@ def test_gap_is_reported_with_the_uncovered_region() -> None:
     assert sum(o.uncovered for o in outcomes) == 12  # every placing state
 
 
+def test_summary_says_what_the_system_will_do() -> None:
+    result = compile_condition(
+        "Always change objective when picking and always wait when placing. Never withdraw."
+    )
+    assert result.summary().startswith(
+        "I will change objective when picking; wait when placing; never withdraw."
+    )
+    assert compile_condition("Dance").summary().startswith("I did not understand")
+    assert Policy().describe() == "no condition"
+
+
 def test_clean_policy_has_no_findings() -> None:
     text = "Always wait when placing. Otherwise always withdraw. Never change objective."
     assert compile_condition(text).findings == ()

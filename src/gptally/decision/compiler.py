@@ -57,6 +57,14 @@ class CompileResult:
     understood: bool = True
     source: str = "offline"
 
+    def summary(self) -> str:
+        """What the system can tell the user: its reading of the condition and the findings."""
+        if not self.understood:
+            return " ".join(f.message for f in self.findings)
+        lines = [f"I will {self.policy.describe()}."]
+        lines += [f.message for f in self.findings]
+        return " ".join(lines)
+
 
 # --------------------------------------------------------------------------- lexicon
 

@@ -141,6 +141,9 @@ class ConditionReport:
         predictions, labels: decision indices (1-3; None for no answer).
         median_latency_s: median decision time [s].
         tokens: total tokens used (None when the decider reports none).
+        policy: the compiled policy in words (policy deciders; "" otherwise).
+        findings: ``"kind: message"`` for what the system would tell the user (policy
+            deciders).
     """
 
     id: str
@@ -156,10 +159,14 @@ class ConditionReport:
     labels: tuple[int, ...]
     median_latency_s: float
     tokens: int | None
+    policy: str = ""
+    findings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dictionary."""
-        return dict(self.__dict__)
+        out = dict(self.__dict__)
+        out["findings"] = list(self.findings)
+        return out
 
 
 @dataclass(frozen=True)
@@ -232,6 +239,13 @@ def _evaluate_entry(
     decider.prepare(entry.condition)
     outcomes = [decider.decide(s.context.with_condition(entry.condition)) for s in states]
     predictions = [o.decision for o in outcomes]
+    policy: str = ""
+    findings: tuple[str, ...] = ()
+    compile_ = getattr(decider, "compile", None)
+    if callable(compile_):
+        result = compile_(entry.condition)
+        policy = result.policy.describe()
+        findings = tuple(f"{f.kind}: {f.message}" for f in result.findings)
     report = ConditionReport(
         id=entry.id,
         condition=entry.condition,
@@ -246,6 +260,8 @@ def _evaluate_entry(
         labels=tuple(int(y) for y in labels),
         median_latency_s=statistics.median(o.latency_s for o in outcomes),
         tokens=_tokens(outcomes),
+        policy=policy,
+        findings=findings,
     )
     return report, outcomes, labels
 

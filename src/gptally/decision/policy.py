@@ -183,6 +183,22 @@ class Policy(_Model):
         """True when the policy says nothing (no rule, default or prohibition)."""
         return not self.rules and self.default is None and not self.forbidden
 
+    def describe(self) -> str:
+        """The policy in words, e.g. ``"change objective when picking; otherwise wait;
+        never withdraw"`` ("no condition" for an empty policy)."""
+        parts = [r.describe() for r in self.rules]
+        if self.default is not None:
+            parts.append(f"otherwise {Decision.from_label(self.default).words}")
+        for p in self.forbidden:
+            words = Decision.from_label(p.decision).words
+            parts.append(
+                f"never {words}" if p.when.is_empty else f"never {words} when {p.when.describe()}"
+            )
+        if self.priority:
+            order = " over ".join(Decision.from_label(x).words for x in self.priority)
+            parts.append(f"prefer {order}")
+        return "; ".join(parts) if parts else "no condition"
+
     def resolution_order(self) -> tuple[Decision, ...]:
         """The order used to resolve conflicts: the user's priority first, then caution."""
         from gptally.decision.decision import CAUTION_ORDER
