@@ -155,15 +155,6 @@ class VirtualForces:
     distance: float
 
 
-def _vec3(name: str, value: ArrayLike) -> NDArray[np.float64]:
-    array = np.asarray(value, dtype=np.float64)
-    if array.shape != (3,):
-        raise InvalidInputError(name, value, f"expected shape (3,), got {array.shape}")
-    if not np.isfinite(array).all():
-        raise InvalidInputError(name, value, "contains NaN or infinite values")
-    return array
-
-
 def virtual_forces(
     robot_point: ArrayLike,
     human_point: ArrayLike,
@@ -190,20 +181,44 @@ def virtual_forces(
         InvalidInputError: a point is not three finite numbers.
     """
     p = WithdrawalParams() if params is None else params
-    rx, ry, rz = _finite3("robot_point", robot_point)
-    hx, hy, hz = _finite3("human_point", human_point)
-    ex, ey, ez = _finite3("end_effector", end_effector)
-    gx, gy, gz = _finite3("parking", parking)
-    ax, ay, az = rx - hx, ry - hy, rz - hz
+    f_human, f_parking, d = _forces(
+        _finite3("robot_point", robot_point),
+        _finite3("human_point", human_point),
+        _finite3("end_effector", end_effector),
+        _finite3("parking", parking),
+        p,
+    )
+    h, g = np.array(f_human), np.array(f_parking)
+    return VirtualForces(h, g, h + g, d)
+
+
+_Vec = tuple[float, float, float]
+
+
+def _forces(r: _Vec, h: _Vec, e: _Vec, g: _Vec, p: WithdrawalParams) -> tuple[_Vec, _Vec, float]:
+    """Eq. 3.6 on plain floats: (F_human, F_parking, d)."""
+    ax, ay, az = r[0] - h[0], r[1] - h[1], r[2] - h[2]
     d = math.sqrt(ax * ax + ay * ay + az * az)
     n = (ax / d, ay / d, az / d) if d > 1e-9 else (0.0, 0.0, 1.0)
-    px, py, pz = gx - ex, gy - ey, gz - ez
+    px, py, pz = g[0] - e[0], g[1] - e[1], g[2] - e[2]
     dist_parking = math.sqrt(px * px + py * py + pz * pz)
     a = p.parking_force / dist_parking if dist_parking > 1e-9 else 0.0
     m = p.human_force * math.exp(-d / p.force_range)
-    f_human = np.array((m * n[0], m * n[1], m * n[2]))
-    f_parking = np.array((a * px, a * py, a * pz))
-    return VirtualForces(f_human, f_parking, f_human + f_parking, d)
+    return (m * n[0], m * n[1], m * n[2]), (a * px, a * py, a * pz), d
+
+
+def _solve3(g: list[list[float]], b: _Vec) -> _Vec:
+    """Solve the 3 x 3 system g w = b by Cramer's rule (g symmetric positive definite)."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = g
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    b0, b1, b2 = b
+    w0 = (b0 * c00 + b1 * (a02 * a21 - a01 * a22) + b2 * (a01 * a12 - a02 * a11)) / det
+    w1 = (b0 * c01 + b1 * (a00 * a22 - a02 * a20) + b2 * (a02 * a10 - a00 * a12)) / det
+    w2 = (b0 * c02 + b1 * (a01 * a20 - a00 * a21) + b2 * (a00 * a11 - a01 * a10)) / det
+    return (w0, w1, w2)
 
 
 def _finite3(name: str, value: ArrayLike) -> tuple[float, float, float]:
@@ -312,16 +327,15 @@ class VirtualForceWithdrawal:
         self.kinematics = kinematics
         self._jacobian = getattr(kinematics, "tcp_jacobian", None) or kinematics.jacobian
         self.params = WithdrawalParams() if params is None else params
-        self._parking = _vec3("parking", parking)
+        self._parking_t = _finite3("parking", parking)
         self._q_eng: NDArray[np.float64] | None = None
-        self._x_eng: NDArray[np.float64] | None = None
-        self._velocity = np.zeros(3)
+        self._x_eng: _Vec | None = None
+        self._velocity: _Vec = (0.0, 0.0, 0.0)
 
     @property
     def parking(self) -> Point:
         """The current parking position [m]."""
-        x, y, z = self._parking.tolist()
-        return (x, y, z)
+        return self._parking_t
 
     def set_parking(self, parking: Sequence[float]) -> None:
         """Move the parking position (Eq. 3.7). Pass only a checked point (a command's).
@@ -329,7 +343,7 @@ class VirtualForceWithdrawal:
         Raises:
             InvalidInputError: not three finite numbers.
         """
-        self._parking = _vec3("parking", parking)
+        self._parking_t = _finite3("parking", parking)
 
     def apply(self, checked: Checked) -> None:
         """Adopt the parking position of a checked :class:`GoToParking` command."""
@@ -357,14 +371,14 @@ class VirtualForceWithdrawal:
         if q_arr.ndim != 1 or not np.isfinite(q_arr).all():
             raise InvalidInputError("q", q, "expected a finite 1-D joint vector")
         self._q_eng = q_arr
-        self._x_eng = _vec3("tcp_position", self.kinematics.tcp_position(q_arr))
-        self._velocity = _vec3("ee_velocity", ee_velocity).copy()
+        self._x_eng = _finite3("tcp_position", self.kinematics.tcp_position(q_arr))
+        self._velocity = _finite3("ee_velocity", ee_velocity)
 
     def reset(self) -> None:
         """Forget the engagement."""
         self._q_eng = None
         self._x_eng = None
-        self._velocity = np.zeros(3)
+        self._velocity = (0.0, 0.0, 0.0)
 
     def step(
         self,
@@ -408,37 +422,54 @@ class VirtualForceWithdrawal:
         if self._q_eng is None:
             self.engage(q_arr, self._velocity)
         assert self._x_eng is not None
-        x = _vec3("tcp_position", self.kinematics.tcp_position(q_arr))
-        closest = x if robot_point is None else robot_point
-        forces = virtual_forces(closest, human_point, x, self._parking, p)
-
+        x = _finite3("tcp_position", self.kinematics.tcp_position(q_arr))
+        closest = x if robot_point is None else _finite3("robot_point", robot_point)
+        human = _finite3("human_point", human_point)
+        g = self._parking_t
+        f_h, f_g, d = _forces(closest, human, x, g, p)
+        ex, ey, ez = self._x_eng
+        to_parking = math.dist(g, x)
         reason: DisengageReason | None = None
-        if forces.distance > p.disengage_distance:
+        if d > p.disengage_distance:
             reason = DisengageReason.HUMAN_FAR
-        elif float(np.linalg.norm(x - self._x_eng)) > p.withdrawing_distance:
+        elif math.sqrt((x[0] - ex) ** 2 + (x[1] - ey) ** 2 + (x[2] - ez) ** 2) > (
+            p.withdrawing_distance
+        ):
             reason = DisengageReason.DISPLACEMENT
-        elif float(np.linalg.norm(self._parking - x)) <= p.parking_tolerance:
+        elif to_parking <= p.parking_tolerance:
             reason = DisengageReason.PARKING_REACHED
+        h_arr, g_arr = np.array(f_h), np.array(f_g)
+        forces = VirtualForces(h_arr, g_arr, h_arr + g_arr, d)
         if reason is not None:
-            self._velocity = np.zeros(3)
+            self._velocity = (0.0, 0.0, 0.0)
             zero = np.zeros_like(q_arr)
             return WithdrawalStep(q_arr, zero, np.zeros(3), forces, True, reason)
 
-        dv = (forces.total - p.damping * self._velocity) / p.mass * dt
-        v_new = self._velocity + dv
-        speed = float(np.linalg.norm(v_new))
+        k = dt / p.mass
+        c = p.damping
+        vx, vy, vz = self._velocity
+        vx += (f_h[0] + f_g[0] - c * vx) * k
+        vy += (f_h[1] + f_g[1] - c * vy) * k
+        vz += (f_h[2] + f_g[2] - c * vz) * k
+        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
         if speed > p.max_speed:
-            v_new = v_new * (p.max_speed / speed)
+            shrink = p.max_speed / speed
+            vx, vy, vz = vx * shrink, vy * shrink, vz * shrink
         J = np.asarray(self._jacobian(q_arr), dtype=np.float64)[:3]
-        gram = J @ J.T
-        gram[np.diag_indices(3)] += p.pinv_damping * p.pinv_damping
-        qdot = J.T @ np.linalg.solve(gram, v_new)  # J# V' without forming J#
-        peak = float(np.max(np.abs(qdot))) if qdot.size else 0.0
+        gram = (J @ J.T).tolist()
+        lam2 = p.pinv_damping * p.pinv_damping
+        gram[0][0] += lam2
+        gram[1][1] += lam2
+        gram[2][2] += lam2
+        w = _solve3(gram, (vx, vy, vz))  # J# V' = J^T (J J^T + lambda^2 I)^-1 V'
+        qdot = J.T @ np.array(w)
+        peak = float(np.abs(qdot).max()) if qdot.size else 0.0
+        scale = s
         if peak > p.max_joint_speed:
-            qdot = qdot * (p.max_joint_speed / peak)
-        qdot = s * qdot
-        self._velocity = s * v_new  # V of the next step: the velocity actually commanded
-        return WithdrawalStep(q_arr + qdot * dt, qdot, v_new, forces, False, None)
+            scale = s * p.max_joint_speed / peak
+        qdot = qdot * scale
+        self._velocity = (s * vx, s * vy, s * vz)  # V of the next step: what was commanded
+        return WithdrawalStep(q_arr + qdot * dt, qdot, np.array((vx, vy, vz)), forces, False, None)
 
 
 # --------------------------------------------------------------------------------------
