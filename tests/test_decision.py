@@ -31,7 +31,6 @@ from gptally.decision import (
     load_suite,
     reference_labels,
     should_redecide,
-    thesis_emergent_answers,
 )
 from gptally.decision.states import BAND_DISTANCES, USER_POSITION, band_of
 from gptally.errors import ConfigError, InvalidInputError
@@ -179,10 +178,12 @@ def test_context_rules_against_gpt4_without_condition() -> None:
     the two others are picking in Layout 2 (middle and long band), where GPT-4 changed
     objective although the only other block is farther than the objective -- Prompt 3's rule
     says switching helps when the other box is *closer*."""
-    table = {t.table: t for t in thesis_emergent_answers()}
-    assert set(table) == {"5.6", "5.7", "5.8"}
-    gpt4 = table["5.6"].answers
-    assert len(gpt4) == 24 and table["5.6"].condition == ""
+    from gptally.eval.thesis_data import emergent_tables  # Tables 5.6-5.8 as package data
+
+    table = emergent_tables()["no_condition"]
+    assert table.table == "5.6" and table.condition == ""
+    gpt4 = table.decisions
+    assert len(gpt4) == 24
     ours = [decide_by_context(s.context) for s in STATES]
     differ = [s.index for s, a, b in zip(STATES, ours, gpt4, strict=True) if a != b]
     assert differ == [6, 10]

@@ -46,10 +46,8 @@ from gptally.decision.evaluate import (
     Suite,
     SuiteEntry,
     SuiteReport,
-    ThesisAnswers,
     evaluate_decider,
     load_suite,
-    thesis_emergent_answers,
 )
 from gptally.decision.llm_compiler import compile_condition_with_llm
 from gptally.decision.llm_decider import LLMDecider, parse_decision, render_prompt3
@@ -99,7 +97,6 @@ __all__ = [
     "SuiteEntry",
     "SuiteReport",
     "TaskAction",
-    "ThesisAnswers",
     "Vec3",
     "accuracy",
     "balanced_accuracy",
@@ -118,5 +115,4 @@ __all__ = [
     "reference_labels",
     "render_prompt3",
     "should_redecide",
-    "thesis_emergent_answers",
 ]

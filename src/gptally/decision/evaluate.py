@@ -38,10 +38,8 @@ __all__ = [
     "Suite",
     "SuiteEntry",
     "SuiteReport",
-    "ThesisAnswers",
     "evaluate_decider",
     "load_suite",
-    "thesis_emergent_answers",
 ]
 
 #: names of the built-in suites (files ``gptally/data/conditions/<name>.json``)
@@ -322,40 +320,4 @@ def evaluate_decider(
         pooled_balanced_accuracy=balanced_accuracy(all_predictions, all_labels),
         median_latency_s=statistics.median(o.latency_s for o in all_outcomes),
         tokens=_tokens(all_outcomes),
-    )
-
-
-@dataclass(frozen=True)
-class ThesisAnswers:
-    """GPT-4's answers in the 24 states for one condition (Tables 5.6-5.8).
-
-    Attributes:
-        table: the thesis table, e.g. ``"5.6"``.
-        kind: ``"no condition"``, ``"ambiguous"`` or ``"contradictory"``.
-        condition: the condition text ("" for none).
-        answers: the 24 decisions in the order of
-            :func:`~gptally.decision.states.decision_states`.
-    """
-
-    table: str
-    kind: str
-    condition: str
-    answers: tuple[Decision, ...]
-
-
-def thesis_emergent_answers() -> tuple[ThesisAnswers, ...]:
-    """GPT-4's answers of Tables 5.6 (no condition), 5.7 (ambiguous), 5.8 (contradictory).
-
-    Data: ``gptally/data/conditions/emergent.json`` (with its citation).
-    """
-    text = resources.files("gptally").joinpath("data/conditions/emergent.json").read_text("utf-8")
-    data = json.loads(text)
-    return tuple(
-        ThesisAnswers(
-            str(t["table"]),
-            str(t["kind"]),
-            str(t["condition"]),
-            tuple(Decision(int(a)) for a in t["gpt4_answers"]),
-        )
-        for t in data["tables"]
     )
