@@ -373,3 +373,33 @@ def test_withdraw_on_my_left_moves_towards_minus_y_as_in_fig_3_8() -> None:
     assert modified[1] < original[1] - 0.05
     full = full_llm_withdrawal(ScriptedLLM(["[x: 0.35, y: -0.2, z: 0.4]"]), "left", SCENE, C, 1.0)
     assert isinstance(full.command, GoToPoint) and full.command.point[1] < original[1]
+
+
+joint = st.floats(-math.pi, math.pi)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.tuples(*[joint] * 6),
+    st.tuples(*[st.floats(-0.3, 0.3)] * 3),
+    st.floats(0.0, 1.0),
+    st.floats(0.0005, 0.01),
+)
+def test_any_step_respects_the_limits(
+    q: tuple[float, ...], offset: tuple[float, float, float], s: float, dt: float
+) -> None:
+    """Whatever the configuration (singular ones too), a step stays within its limits."""
+    p = WithdrawalParams()
+    w = VirtualForceWithdrawal(ARM, params=p)
+    q_arr = np.array(q)
+    human = ARM.tcp_position(q_arr) + np.array(offset)
+    for _ in range(5):
+        step = w.step(q_arr, human, dt=dt, speed_scale=s)
+        assert np.isfinite(step.q).all()
+        assert np.linalg.norm(step.velocity) <= p.max_speed + 1e-12
+        assert np.max(np.abs(step.qdot)) <= s * p.max_joint_speed + 1e-9
+        np.testing.assert_allclose(step.q, q_arr + step.qdot * dt)
+        if step.finished:
+            np.testing.assert_array_equal(step.q, q_arr)
+            break
+        q_arr = step.q
