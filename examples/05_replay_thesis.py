@@ -1,0 +1,39 @@
+"""05 -- Replay the thesis's own evaluation offline, then score another method on it.
+
+``replay:thesis`` is a transcript of the GPT-4 answers the thesis prints (Table 5.1's
+GPT-4 column, Tables 5.6-5.8), keyed by the exact requests gptally's harness sends, so
+the harness reproduces the thesis's figures with no model and no network. The same
+functions score the offline interpreter (or any model: ``llm_from_spec("openai:MODEL")``)
+on the same work, and write JSON + Markdown reports beside the thesis's numbers.
+Run: ``python examples/05_replay_thesis.py [OUT_DIR]``.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+
+from gptally.eval import evaluate_emergent, evaluate_gpt_factor, write_report
+from gptally.llm import llm_from_spec
+
+thesis = llm_from_spec("replay:thesis")
+
+replayed = evaluate_gpt_factor(thesis)
+offline = evaluate_gpt_factor(None)
+print(
+    f"Table 5.1 RMSE against the user means: replayed GPT-4 {replayed.rmse:.3f} "
+    f"(thesis text: 0.144), offline interpreter {offline.rmse:.3f}"
+)
+
+emergent = evaluate_emergent(thesis)
+for name, run in emergent.runs.items():
+    print(f"Table {run.table} ({name}): {run.agreement}/24 answers as printed")
+policy = evaluate_emergent(None)  # gptally's compiled-condition decider, offline
+for run in policy.runs.values():
+    print(f"PolicyDecider on Table {run.table}: {run.agreement}/24 like GPT-4")
+
+out = sys.argv[1] if len(sys.argv) > 1 else tempfile.mkdtemp(prefix="gptally-eval-")
+for report in (replayed, offline, emergent, policy):
+    json_path, md_path = write_report(report, out)
+print(f"reports written to {out}")
+print(emergent.table("ambiguous").splitlines()[8])  # Table 5.7's noteworthy "Wait"
