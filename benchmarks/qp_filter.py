@@ -2,12 +2,14 @@
 
 Scenario: the UR5e closes in on a hand below its gripper; every cycle the reference
 joint velocity drives the TCP down (against the barrier), so the filter has to solve
-(no passthrough). Each cycle runs, on the same data and in the same loop:
+(no passthrough). The cycles' data are computed first; then, on the same data and in
+alternating blocks of 100 cycles (so that both see the same machine load):
 
 * ``warm``: ``SafetyFilter.filter(q, dq_ref, barriers)`` (the whole call: input checks,
   barrier rows from pinocchio, OSQP update + warm-started solve, result check);
 * ``cold``: ``qpsolvers.solve_qp(P, q, G, h, lb, ub, solver="osqp")`` on the same QP
-  (a fresh OSQP setup every time), with the rows computed outside the timing.
+  (a fresh OSQP setup every time), with the rows computed outside the timing, which
+  favours the cold call.
 
 Also printed: the passthrough path, the kinematics calls the safety cycle makes, and the
 time of one small numpy operation as a gauge of the machine's load during the run.
@@ -59,11 +61,8 @@ def main() -> int:
     links = [gripper, forearm, wrist][: args.barriers] + [gripper] * max(0, args.barriers - 3)
     rng = np.random.default_rng(0)
 
-    warm: list[float] = []
-    cold: list[float] = []
-    passthrough: list[float] = []
-    statuses: dict[str, int] = {}
-    mismatch = 0.0
+    # the cycles' data, computed before any timing
+    cycles = []
     for i in range(args.cycles):
         q = np.array(model.home) + 0.05 * np.sin(0.002 * i + np.arange(6))
         caps = model.capsules(q)
@@ -74,28 +73,44 @@ def main() -> int:
             pairs.append(Barrier(link, point, normal / np.linalg.norm(normal), 0.12 + 0.05 * k))
         down = np.linalg.pinv(model.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.4])
         ref = down + 0.01 * rng.standard_normal(6)
-
-        start = time.perf_counter()
-        result = flt.filter(q, ref, pairs)
-        warm.append(time.perf_counter() - start)
-        statuses[result.status] = statuses.get(result.status, 0) + 1
-
-        # the same QP, cold, through qpsolvers (rows built outside the timing)
+        # the same QP for qpsolvers (dense), rows from the model's point Jacobians
         rows = np.array(
             [p.normal @ model.point_jacobian(q, p.link_index, p.robot_point) for p in pairs]
         )
         bounds = np.array([-flt.gamma * (p.distance - flt.d_min) for p in pairs]) + flt.margin
         low = np.maximum(-model.velocity_limit, np.minimum((model.lower - q) / flt.dt, 0.0))
         high = np.minimum(model.velocity_limit, np.maximum((model.upper - q) / flt.dt, 0.0))
-        start = time.perf_counter()
-        x = qpsolvers.solve_qp(np.eye(6), -ref, -rows, -bounds, lb=low, ub=high, solver="osqp")
-        cold.append(time.perf_counter() - start)
-        if x is not None and result.found:
-            mismatch = max(mismatch, float(np.max(np.abs(x - result.dq))))
+        cycles.append((q, ref, pairs, rows, bounds, low, high))
 
-        start = time.perf_counter()
-        flt.filter(q, np.zeros(6), pairs[:1])
-        passthrough.append(time.perf_counter() - start)
+    # Side by side: blocks of cycles alternate between the two, so that both see the
+    # same machine load; the warm filter still sees the cycles in order.
+    warm: list[float] = []
+    cold: list[float] = []
+    passthrough: list[float] = []
+    statuses: dict[str, int] = {}
+    mismatch = 0.0
+    answers: list[np.ndarray] = []
+    block = 100
+    identity = np.eye(6)
+    zero = np.zeros(6)
+    for first in range(0, args.cycles, block):
+        chunk = cycles[first : first + block]
+        for q, ref, pairs, *_ in chunk:
+            start = time.perf_counter()
+            result = flt.filter(q, ref, pairs)
+            warm.append(time.perf_counter() - start)
+            statuses[result.status] = statuses.get(result.status, 0) + 1
+            answers.append(result.dq)
+        for k, (_, ref, _, rows, bounds, low, high) in enumerate(chunk):
+            start = time.perf_counter()
+            x = qpsolvers.solve_qp(identity, -ref, -rows, -bounds, lb=low, ub=high, solver="osqp")
+            cold.append(time.perf_counter() - start)
+            if x is not None:
+                mismatch = max(mismatch, float(np.max(np.abs(x - answers[first + k]))))
+        for q, _, pairs, *_ in chunk:
+            start = time.perf_counter()
+            flt.filter(q, zero, pairs[:1])
+            passthrough.append(time.perf_counter() - start)
 
     q = np.array(model.home)
     qs = np.array(model.home) + 0.1 * rng.standard_normal((4096, 6))

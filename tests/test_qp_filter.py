@@ -133,7 +133,8 @@ def test_barrier_slows_an_approach() -> None:
     assert result.found and result.status == "solved"
     rate = np.array([0, 0, 1.0]) @ MODEL.point_jacobian(q, 6, tcp) @ result.dq
     bound = -FILTER.gamma * (0.1 - FILTER.d_min)
-    assert rate == pytest.approx(bound, abs=1e-4) and rate >= bound - TOL
+    # on the bound, with the filter's margin to spare
+    assert bound - TOL <= rate <= bound + FILTER.margin + 1e-5
     assert result.active == ("barrier[0]:gripper",)
     assert result.iterations > 0 and result.solve_time > 0.0
 
@@ -162,7 +163,7 @@ def test_position_limits_over_one_step() -> None:
     q[2] = math.pi - 0.001  # elbow 1 mrad below its limit
     result = FILTER.filter(q, np.array([0, 0, 2.0, 0, 0, 0]), [])
     assert result.found
-    assert result.dq[2] == pytest.approx(0.001 / DT, abs=1e-6)
+    assert result.dq[2] == pytest.approx(0.001 / DT, abs=1e-5)
     assert q[2] + result.dq[2] * DT <= math.pi + 1e-12
     assert f"position:{JOINT_NAMES[2]}" in result.active
 
@@ -171,7 +172,7 @@ def test_a_joint_outside_its_range_is_not_pushed_further() -> None:
     q = np.array(MODEL.home)
     q[2] = math.pi + 0.05
     result = FILTER.filter(q, np.array([0, 0, 1.0, 0, 0, 0]), [])
-    assert result.found and result.dq[2] == pytest.approx(0.0, abs=1e-9)
+    assert result.found and -1e-5 <= result.dq[2] <= 0.0
     back = FILTER.filter(q, np.array([0, 0, -1.0, 0, 0, 0]), [])
     assert back.status == "passthrough" and back.dq[2] == -1.0
 

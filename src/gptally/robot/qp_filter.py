@@ -204,10 +204,11 @@ class SafetyFilter:
             qpsolvers backend (``"qpsolvers:osqp"`` runs OSQP through qpsolvers too).
         margin: the solver is asked for barrier rates ``margin`` above the bound so that
             its tolerance cannot eat into the bound [m/s], >= 0.
-        eps: OSQP absolute and relative tolerance (polishing then makes the active
-            set exact).
+        eps: OSQP absolute and relative tolerance.
         max_iter: OSQP iteration cap.
         check_every: OSQP checks termination every this many iterations.
+        polish: let OSQP polish its answer (an exact solve on the guessed active set;
+            about 10 us more per cycle here, for digits the arm cannot use).
         fast_path: call the compiled OSQP solver object directly (osqp >= 1.0) instead
             of the slower Python wrapper methods; results are the same.
 
@@ -226,9 +227,10 @@ class SafetyFilter:
         max_barriers: int = 8,
         solver: str = "osqp",
         margin: float = 1e-4,
-        eps: float = 1e-5,
+        eps: float = 1e-6,
         max_iter: int = 1000,
-        check_every: int = 5,
+        check_every: int = 10,
+        polish: bool = False,
         fast_path: bool = True,
     ) -> None:
         self.model: Final[BarrierModel] = model if model is not None else UR5e()
@@ -253,6 +255,8 @@ class SafetyFilter:
         self._upper_list = self._upper.tolist()
         self._vmax_list = self._vmax.tolist()
         self._neg_vmax_list = [-v for v in self._vmax_list]
+        self._speed_box_loaded = False  # the constraint vectors hold the speed box
+        self._upper_changed = True  # the upper bounds changed since the last update
         self._inner_low = (self._lower + self._vmax * self.dt).tolist()
         self._inner_high = (self._upper - self._vmax * self.dt).tolist()
         self._points: list[tuple[float, float, float]] = []
@@ -282,12 +286,16 @@ class SafetyFilter:
         if solver.startswith("qpsolvers:"):
             self._qpsolvers_name = _check_qpsolvers_backend(solver.split(":", 1)[1])
         elif solver == "osqp":
-            self._setup_osqp(_positive("eps", eps), int(max_iter), int(check_every), fast_path)
+            self._setup_osqp(
+                _positive("eps", eps), int(max_iter), int(check_every), polish, fast_path
+            )
         else:
             self._qpsolvers_name = _check_qpsolvers_backend(solver)
 
     # ------------------------------------------------------------ setup
-    def _setup_osqp(self, eps: float, max_iter: int, check_every: int, fast_path: bool) -> None:
+    def _setup_osqp(
+        self, eps: float, max_iter: int, check_every: int, polish: bool, fast_path: bool
+    ) -> None:
         import osqp
 
         n, k = self._n, self.max_barriers
@@ -319,7 +327,7 @@ class SafetyFilter:
             self._u.copy(),
             verbose=False,
             warm_starting=True,
-            polishing=True,
+            polishing=polish,
             eps_abs=eps,
             eps_rel=eps,
             max_iter=max_iter,
@@ -473,8 +481,12 @@ class SafetyFilter:
 
         low_arr = self._box_low
         high_arr = self._box_high
-        low_arr[:] = box_low
-        high_arr[:] = box_high
+        speed_box = box_low is self._neg_vmax_list
+        if not (speed_box and self._speed_box_loaded):
+            low_arr[:] = box_low
+            high_arr[:] = box_high
+            self._upper_changed = True
+        self._speed_box_loaded = speed_box
         if self._osqp is not None:
             x, status, reason, iterations = self._solve_osqp(ref, rows, bounds)
         else:
@@ -559,7 +571,8 @@ class SafetyFilter:
         self._used_rows = count
         solver, raw = self._osqp, self._raw
         if raw is not None:
-            raw.update_data_vec(q=-ref, l=low, u=high)
+            raw.update_data_vec(q=-ref, l=low, u=high if self._upper_changed else None)
+            self._upper_changed = False
             raw.update_data_mat(P_x=None, P_i=None, A_x=data.ravel(), A_i=None)
             raw.solve()
             info = raw.info
