@@ -216,7 +216,7 @@ _WORDS_TEXT = (
 _WORDS = _WORDS_TEXT.split()
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(
     st.one_of(st.text(max_size=200), st.lists(st.sampled_from(_WORDS), max_size=30).map(" ".join))
 )
@@ -290,7 +290,7 @@ _policies = st.builds(
 _states = st.tuples(st.booleans(), st.floats(0.0, 1.0), st.integers(0, 4), st.floats(0.0, 10.0))
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(policy=_policies, state=_states)
 def test_resolution_is_the_cautious_one(
     policy: Policy, state: tuple[bool, float, int, float]

@@ -25,6 +25,7 @@ Semantics:
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from typing import Any, Literal
 
@@ -226,5 +227,9 @@ def policy_json_schema() -> dict[str, Any]:
     Every property is listed as required and ``additionalProperties`` is false (the strict
     mode of OpenAI-compatible servers); unused fields are sent as ``null`` / ``[]``.
     """
-    schema = Policy.model_json_schema()
-    return dict(_strictify(copy.deepcopy(schema)))
+    return copy.deepcopy(_cached_schema())
+
+
+@functools.lru_cache(maxsize=1)
+def _cached_schema() -> dict[str, Any]:
+    return dict(_strictify(Policy.model_json_schema()))
