@@ -78,6 +78,13 @@ _ENDS: Final[dict[str, tuple[str, str]]] = {
     "right_upper_arm": ("right_shoulder", "right_elbow"),
 }
 _TORSO: Final = ("left_shoulder", "right_shoulder", "left_hip", "right_hip")
+_ROW: Final = {name: row for row, name in enumerate(KEYPOINTS)}
+# rows of the (9, 3) keypoint array at each part's axis ends (the body's are overwritten)
+_A_ROWS: Final = np.array([_ROW[_ENDS[p][0]] for p in PARTS[:-1]] + [0])
+_B_ROWS: Final = np.array([_ROW[_ENDS[p][1]] for p in PARTS[:-1]] + [0])
+_WRISTS: Final = np.array([_ROW["left_wrist"], _ROW["right_wrist"]])
+_ELBOWS: Final = np.array([_ROW["left_elbow"], _ROW["right_elbow"]])
+_TORSO_ROWS: Final = np.array([_ROW[name] for name in _TORSO])
 
 
 @dataclass(frozen=True)
@@ -138,6 +145,9 @@ def torso_centre(
     return np.asarray(0.5 * (pair.point_first + pair.point_second), dtype=np.float64)
 
 
+_DEFAULT_DIMENSIONS: Final = AvatarDimensions()
+
+
 @dataclass(frozen=True, eq=False)
 class HumanAvatar:
     """The avatar of one keypoint frame, in the robot base frame.
@@ -188,39 +198,58 @@ class HumanAvatar:
                 infinite. Use :class:`~gptally.perception.tracker.HumanTracker` for raw
                 detections: it holds the last good value instead.
         """
-        dims = dimensions or AvatarDimensions()
         kp = _frame("points", points)
         vel = None if velocities is None else _frame("velocities", velocities)
+        return cls.from_array(kp, vel, dimensions=dimensions)
 
-        a_rows: list[FloatArray] = []
-        b_rows: list[FloatArray] = []
-        for part in PARTS[:-1]:
-            first, second = _ENDS[part]
-            a_rows.append(kp[first])
-            b_rows.append(kp[second])
+    @classmethod
+    def from_array(
+        cls,
+        points: FloatArray,
+        velocities: FloatArray | None = None,
+        *,
+        dimensions: AvatarDimensions | None = None,
+    ) -> HumanAvatar:
+        """Build the avatar from a ``(9, 3)`` array of keypoints in :data:`KEYPOINTS` order.
+
+        The fast constructor used by the tracker at the camera rate: the values are
+        trusted (finite, right shape); use :meth:`from_keypoints` for outside data.
+
+        Args:
+            points: keypoints, ``(9, 3)`` [m] (copied).
+            velocities: keypoint velocities, ``(9, 3)`` [m/s] (copied), or None.
+            dimensions: radii and offsets; the documented defaults when None.
+        """
+        dims = dimensions or _DEFAULT_DIMENSIONS
+        kp = np.array(points, dtype=np.float64)
+        kp.setflags(write=False)
+        a = kp[_A_ROWS]
+        b = kp[_B_ROWS]
         # Hands: palm centre beyond the wrist, along elbow -> wrist.
-        for row, side in ((1, "left"), (2, "right")):
-            wrist, elbow = kp[f"{side}_wrist"], kp[f"{side}_elbow"]
-            along = wrist - elbow
-            length = float(np.linalg.norm(along))
-            palm = wrist + dims.hand_offset * along / length if length > 1e-3 else wrist
-            a_rows[row] = palm
-            b_rows[row] = palm.copy()
+        wrists = kp[_WRISTS]
+        along = wrists - kp[_ELBOWS]
+        length = np.sqrt(np.einsum("ij,ij->i", along, along))
+        scale = np.where(length > 1e-3, dims.hand_offset / np.maximum(length, 1e-3), 0.0)
+        palms = wrists + scale[:, None] * along
+        a[1:3] = palms
+        b[1:3] = palms
 
-        centre = torso_centre(*(kp[name] for name in _TORSO))
-        shoulders = 0.5 * (kp["left_shoulder"] + kp["right_shoulder"])
-        hips = 0.5 * (kp["left_hip"] + kp["right_hip"])
-        axis = shoulders - hips
-        norm = float(np.linalg.norm(axis))
-        axis = axis / norm if norm > 1e-6 else np.array([0.0, 0.0, 1.0])
-        rel = np.stack([kp[name] for name in _TORSO]) - centre
+        ls, rs, lh, rh = kp[_TORSO_ROWS].tolist()
+        centre = np.array(_torso_centre(ls, rs, lh, rh))
+        torso = kp[_TORSO_ROWS]
+        axis = (torso[0] + torso[1]) - (torso[2] + torso[3])  # 2 (shoulders - hips)
+        norm = math.sqrt(float(axis @ axis))
+        axis = axis / norm if norm > 2e-6 else np.array([0.0, 0.0, 1.0])
+        rel = torso - centre
         along_axis = rel @ axis
-        radial = np.linalg.norm(rel - along_axis[:, None] * axis, axis=1)
-        half_height = float(np.max(np.abs(along_axis)))
-        body_radius = max(dims.body_min_radius, float(np.max(radial)) + dims.body_margin)
-        a_rows.append(centre - half_height * axis)
-        b_rows.append(centre + half_height * axis)
-
+        radial = rel - along_axis[:, None] * axis
+        half_height = float(np.abs(along_axis).max())
+        body_radius = max(
+            dims.body_min_radius,
+            math.sqrt(float(np.einsum("ij,ij->i", radial, radial).max())) + dims.body_margin,
+        )
+        a[7] = centre - half_height * axis
+        b[7] = centre + half_height * axis
         radius = np.array(
             [
                 dims.head_radius,
@@ -233,18 +262,19 @@ class HumanAvatar:
                 body_radius,
             ]
         )
-        shapes = Capsules(np.stack(a_rows), np.stack(b_rows), radius, PARTS)
+        shapes = Capsules(a, b, radius, PARTS)
 
         velocity_a = velocity_b = None
-        if vel is not None:
-            va = [vel[_ENDS[p][0]] for p in PARTS[:-1]]
-            vb = [vel[_ENDS[p][1]] for p in PARTS[:-1]]
-            torso_v = np.mean([vel[name] for name in _TORSO], axis=0)
-            velocity_a = np.stack([*va, torso_v])
-            velocity_b = np.stack([*vb, torso_v])
+        if velocities is not None:
+            vel = np.asarray(velocities, dtype=np.float64)
+            velocity_a = vel[_A_ROWS]
+            velocity_b = vel[_B_ROWS]
+            torso_v = vel[_TORSO_ROWS].mean(axis=0)
+            velocity_a[7] = torso_v
+            velocity_b[7] = torso_v
         return cls(
             shapes=shapes,
-            keypoints=kp,
+            keypoints={name: kp[row] for row, name in enumerate(KEYPOINTS)},
             body_centre=centre,
             body_half_height=half_height,
             body_radius=body_radius,
@@ -282,15 +312,42 @@ class HumanAvatar:
         return velocity
 
 
-def _frame(argument: str, points: KeypointFrame) -> dict[str, FloatArray]:
-    out: dict[str, FloatArray] = {}
-    for name in KEYPOINTS:
+def _frame(argument: str, points: KeypointFrame) -> FloatArray:
+    """Validate a keypoint mapping and stack it as ``(9, 3)`` in :data:`KEYPOINTS` order."""
+    out = np.empty((len(KEYPOINTS), 3))
+    for row, name in enumerate(KEYPOINTS):
         if name not in points:
             raise InvalidInputError(argument, sorted(points), f"missing keypoint {name!r}")
         value = np.asarray(points[name], dtype=np.float64)
         if value.shape != (3,):
             raise InvalidInputError(f"{argument}[{name!r}]", value, "expected (x, y, z)")
-        if not np.isfinite(value).all():
-            raise InvalidInputError(f"{argument}[{name!r}]", value, "NaN or infinite")
-        out[name] = value.copy()
+        out[row] = value
+    if not np.isfinite(out).all():
+        row = int(np.argwhere(~np.isfinite(out).all(axis=1))[0, 0])
+        name = KEYPOINTS[row]
+        raise InvalidInputError(f"{argument}[{name!r}]", out[row], "NaN or infinite")
     return out
+
+
+def _torso_centre(
+    ls: list[float], rs: list[float], lh: list[float], rh: list[float]
+) -> tuple[float, float, float]:
+    """:func:`torso_centre` in plain floats (the same clamped closest-point construction)."""
+    d1 = [rh[k] - ls[k] for k in range(3)]  # left shoulder -> right hip
+    d2 = [lh[k] - rs[k] for k in range(3)]  # right shoulder -> left hip
+    r = [ls[k] - rs[k] for k in range(3)]
+    a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
+    e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
+    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    c = d1[0] * r[0] + d1[1] * r[1] + d1[2] * r[2]
+    f = d2[0] * r[0] + d2[1] * r[1] + d2[2] * r[2]
+    inv_a = 1.0 / max(a, 1e-18)
+    inv_e = 1.0 / max(e, 1e-18)
+    s = min(max((b * f - c * e) / max(a * e - b * b, 1e-300), 0.0), 1.0)
+    t = min(max((b * s + f) * inv_e, 0.0), 1.0)
+    s = min(max((b * t - c) * inv_a, 0.0), 1.0)
+    return (
+        0.5 * (ls[0] + s * d1[0] + rs[0] + t * d2[0]),
+        0.5 * (ls[1] + s * d1[1] + rs[1] + t * d2[1]),
+        0.5 * (ls[2] + s * d1[2] + rs[2] + t * d2[2]),
+    )

@@ -281,56 +281,72 @@ class HumanTracker:
         if unknown:
             raise InvalidInputError("frame", sorted(unknown), f"unknown keypoints; use {KEYPOINTS}")
         cfg = self.config
-        statuses: dict[str, KeypointStatus] = {}
+        # Stack the frame (NaN rows for missing keypoints), then gate all nine at once.
+        values = np.full((_N, 3), np.nan)
+        present = np.zeros(_N, dtype=bool)
         for row, name in enumerate(KEYPOINTS):
             raw = frame.get(name)
             if raw is None:
-                statuses[name] = self._held_status(row, KeypointStatus.MISSING)
                 continue
             value = np.asarray(raw, dtype=np.float64)
             if value.shape != (3,):
                 raise InvalidInputError(name, raw, "expected a point (x, y, z)")
-            if not np.isfinite(value).all():
-                statuses[name] = self._held_status(row, KeypointStatus.NOT_FINITE)
-                continue
-            if np.linalg.norm(value - self._expected[row]) > cfg.region_radius:
-                statuses[name] = self._held_status(row, KeypointStatus.OUT_OF_REGION)
-                continue
-            previous_time = self._last_good[row]
-            if not math.isnan(previous_time):
-                dt = t - previous_time
-                step = value - self._position[row]
-                if np.linalg.norm(step) > cfg.max_speed * dt + cfg.jump_margin:
-                    statuses[name] = KeypointStatus.JUMP
-                    continue
-                raw_velocity = step / dt
-                if self._velocity_known[row]:
-                    alpha = cfg.velocity_smoothing
-                    self._velocity[row] = alpha * raw_velocity + (1 - alpha) * self._velocity[row]
-                else:
-                    self._velocity[row] = raw_velocity
-                    self._velocity_known[row] = True
-            self._position[row] = value
-            self._last_good[row] = t
-            statuses[name] = KeypointStatus.OK
+            values[row] = value
+            present[row] = True
+        finite = np.isfinite(values).all(axis=1)
+        offset = values - self._expected
+        with np.errstate(invalid="ignore"):
+            in_region = finite & (np.einsum("ij,ij->i", offset, offset) <= cfg.region_radius**2)
+        seen = ~np.isnan(self._last_good)
+        dt = t - np.where(seen, self._last_good, t - 1.0)  # 1.0 where never seen (unused)
+        step = np.where(in_region[:, None], values - np.where(seen[:, None], self._position, 0.0),
+                        0.0)
+        allowed = cfg.max_speed * dt + cfg.jump_margin
+        jump = in_region & seen & (np.einsum("ij,ij->i", step, step) > allowed * allowed)
+        accept = in_region & ~jump
+
+        # velocities of accepted keypoints that had a previous good value
+        update_velocity = accept & seen
+        if update_velocity.any():
+            raw_velocity = step / dt[:, None]
+            alpha = cfg.velocity_smoothing
+            smoothed = np.where(
+                self._velocity_known[:, None],
+                alpha * raw_velocity + (1.0 - alpha) * self._velocity,
+                raw_velocity,
+            )
+            self._velocity = np.where(update_velocity[:, None], smoothed, self._velocity)
+            self._velocity_known = self._velocity_known | update_velocity
+        self._position = np.where(accept[:, None], values, self._position)
+        self._last_good = np.where(accept, t, self._last_good)
         self._last_time = t
+
+        statuses: dict[str, KeypointStatus] = {}
+        for row, name in enumerate(KEYPOINTS):
+            if accept[row]:
+                statuses[name] = KeypointStatus.OK
+            elif not seen[row]:
+                statuses[name] = KeypointStatus.NEVER_SEEN
+            elif not present[row]:
+                statuses[name] = KeypointStatus.MISSING
+            elif not finite[row]:
+                statuses[name] = KeypointStatus.NOT_FINITE
+            elif not in_region[row]:
+                statuses[name] = KeypointStatus.OUT_OF_REGION
+            else:
+                statuses[name] = KeypointStatus.JUMP
 
         avatar = None
         if not np.isnan(self._last_good).any():
-            points = {name: self._position[row].copy() for row, name in enumerate(KEYPOINTS)}
-            velocities = None
-            if self._velocity_known.all():
-                velocities = {
-                    name: self._velocity[row].copy() for row, name in enumerate(KEYPOINTS)
-                }
-            avatar = HumanAvatar.from_keypoints(
-                points, velocities=velocities, dimensions=cfg.dimensions
+            velocities = self._velocity if self._velocity_known.all() else None
+            avatar = HumanAvatar.from_array(
+                self._position, velocities, dimensions=cfg.dimensions
             )
         if avatar is None:
             status = HumanStatus.NO_HUMAN
         elif t - float(self._last_good.min()) > cfg.max_age:
             status = HumanStatus.STALE
-        elif all(s is KeypointStatus.OK for s in statuses.values()):
+        elif accept.all():
             status = HumanStatus.TRACKED
         else:
             status = HumanStatus.DEGRADED
@@ -339,15 +355,12 @@ class HumanTracker:
             status=status,
             avatar=avatar,
             keypoint_status=statuses,
-            last_good={name: float(self._last_good[row]) for row, name in enumerate(KEYPOINTS)},
+            last_good=dict(zip(KEYPOINTS, self._last_good.tolist(), strict=True)),
             evaluated_at=t,
             max_age=cfg.max_age,
         )
         self._state = state
         return state
-
-    def _held_status(self, row: int, reason: KeypointStatus) -> KeypointStatus:
-        return KeypointStatus.NEVER_SEEN if math.isnan(self._last_good[row]) else reason
 
 
 def _positive(value: object) -> bool:
