@@ -287,12 +287,6 @@ _CONNECTOR = re.compile(r"\s*(?:,\s*(?:and|but)?|\band\b|\bbut\b|\bwhereas\b)\s*
 # --------------------------------------------------------------------------- clause parsing
 
 
-@dataclass
-class _Clause:
-    text: str  # the user's words (normalised)
-    decisions: list[tuple[Decision, int]] = field(default_factory=list)
-
-
 class _NotUnderstoodError(Exception):
     def __init__(self, clause: str, reason: str) -> None:
         super().__init__(reason)
