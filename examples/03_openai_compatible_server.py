@@ -52,9 +52,7 @@ base_url = f"http://127.0.0.1:{server.server_address[1]}/v1"
 
 llm = OpenAICompatibleLLM(model="my-model", base_url=base_url, api_key="not-needed")
 estimate = estimate_gpt_factor_detailed("I am heartbroken", llm)
-print(
-    f"GPT_f = {estimate.gpt_factor} (source: {estimate.source}, raw answer {estimate.raw_text!r})"
-)
+print(f"GPT_f = {estimate.gpt_factor} ({estimate.source}, raw answer {estimate.raw_text!r})")
 
 state = decision_states()[0]  # picking, < 0.2 m from the block, layout 1
 outcome = LLMDecider(llm).decide(state.context)
