@@ -17,6 +17,7 @@ from gptally.robot import (
     LINK_NAMES,
     EndEffectorState,
     JointState,
+    JointVelocityLimitError,
     Robot,
     SimulatedArm,
     UR5e,
@@ -227,9 +228,11 @@ def test_joint_limit_errors_name_the_joint(joint: int, excess: float, above: boo
 def test_joint_velocity_errors_name_the_joint(joint: int, excess: float) -> None:
     dq = np.zeros(6)
     dq[joint] = -(math.pi + excess)
-    with pytest.raises(JointLimitError) as info:
+    with pytest.raises(JointVelocityLimitError) as info:
         ROBOT.check_joint_state(np.zeros(6), dq)
-    assert JOINT_NAMES[joint] in info.value.joint
+    assert isinstance(info.value, JointLimitError)
+    assert info.value.joint == JOINT_NAMES[joint]
+    assert JOINT_NAMES[joint] in str(info.value) and "velocity" in str(info.value)
 
 
 def test_limits_are_the_published_ones() -> None:

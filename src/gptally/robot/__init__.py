@@ -13,7 +13,15 @@ arm, and the QP safety filter.
 from __future__ import annotations
 
 from gptally.robot.protocol import EndEffectorState, JointState, Robot
-from gptally.robot.qp_filter import Barrier, FilterResult, SafetyFilter
+from gptally.robot.qp_filter import (
+    DEFAULT_D_MIN,
+    DEFAULT_GAMMA,
+    Barrier,
+    BarrierModel,
+    FilterResult,
+    QPBackendNotInstalledError,
+    SafetyFilter,
+)
 from gptally.robot.simulated import DEFAULT_NOMINAL_SPEED, DEFAULT_RATE, SimulatedArm
 from gptally.robot.ur5e import (
     DEFAULT_GRIPPER_OFFSET,
@@ -21,10 +29,13 @@ from gptally.robot.ur5e import (
     HOME,
     JOINT_NAMES,
     LINK_NAMES,
+    JointVelocityLimitError,
     UR5e,
 )
 
 __all__ = [
+    "DEFAULT_D_MIN",
+    "DEFAULT_GAMMA",
     "DEFAULT_GRIPPER_OFFSET",
     "DEFAULT_GRIPPER_RADIUS",
     "DEFAULT_NOMINAL_SPEED",
@@ -33,9 +44,12 @@ __all__ = [
     "JOINT_NAMES",
     "LINK_NAMES",
     "Barrier",
+    "BarrierModel",
     "EndEffectorState",
     "FilterResult",
     "JointState",
+    "JointVelocityLimitError",
+    "QPBackendNotInstalledError",
     "Robot",
     "SafetyFilter",
     "SimulatedArm",

@@ -72,6 +72,7 @@ __all__ = [
     "HOME",
     "JOINT_NAMES",
     "LINK_NAMES",
+    "JointVelocityLimitError",
     "UR5e",
 ]
 
@@ -136,6 +137,21 @@ def _dh_placement(i: int) -> pin.SE3:
     ca, sa = math.cos(DH_ALPHA[i]), math.sin(DH_ALPHA[i])
     rotation = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
     return pin.SE3(rotation, np.array([DH_A[i], 0.0, DH_D[i]]))
+
+
+class JointVelocityLimitError(JointLimitError):
+    """A joint speed above the joint's velocity limit; ``joint`` names the joint.
+
+    Attributes:
+        joint: the joint's name. value: the speed [rad/s]. lower, upper: -limit, limit.
+    """
+
+    def __init__(self, joint: str, value: float, limit: float) -> None:
+        super().__init__(joint, value, -limit, limit)
+        self.args = (
+            f"{joint} velocity={value!r}: outside the velocity limits "
+            f"[{-limit:.4g}, {limit:.4g}] rad/s",
+        )
 
 
 class UR5e:
@@ -508,8 +524,9 @@ class UR5e:
         too_fast = np.abs(velocities) > self.velocity_limit
         if too_fast.any():
             j = int(np.argmax(too_fast))
-            limit = float(self.velocity_limit[j])
-            raise JointLimitError(f"{JOINT_NAMES[j]} velocity", float(velocities[j]), -limit, limit)
+            raise JointVelocityLimitError(
+                JOINT_NAMES[j], float(velocities[j]), float(self.velocity_limit[j])
+            )
 
     def __repr__(self) -> str:
         return (
