@@ -71,6 +71,33 @@ def _segment_frame(a: FloatArray, b: FloatArray) -> tuple[pin.SE3, float]:
     return pin.SE3(np.column_stack([x, y, z]), 0.5 * (a + b)), length
 
 
+def _segment_frames(
+    a: FloatArray, b: FloatArray
+) -> tuple[FloatArray, FloatArray, list[float]]:
+    """:func:`_segment_frame` for ``(m, 3)`` end points at once: rotations, centres, lengths."""
+    axis = b - a
+    length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
+    degenerate = length <= 1e-12
+    z = np.where(degenerate[:, None], np.array([0.0, 0.0, 1.0]),
+                 axis / np.maximum(length, 1e-12)[:, None])
+    use_x = np.abs(z[:, 0]) < 0.9
+    # x = helper x z with helper = e_x (or e_y), written out (np.cross is slow on small arrays)
+    x = np.where(
+        use_x[:, None],
+        np.stack([np.zeros_like(z[:, 0]), -z[:, 2], z[:, 1]], axis=1),
+        np.stack([z[:, 2], np.zeros_like(z[:, 0]), -z[:, 0]], axis=1),
+    )
+    x /= np.sqrt(np.einsum("ij,ij->i", x, x))[:, None]
+    y = np.stack(
+        [z[:, 1] * x[:, 2] - z[:, 2] * x[:, 1],
+         z[:, 2] * x[:, 0] - z[:, 0] * x[:, 2],
+         z[:, 0] * x[:, 1] - z[:, 1] * x[:, 0]],
+        axis=1,
+    )
+    rotations = np.ascontiguousarray(np.stack([x, y, z], axis=2))
+    return rotations, 0.5 * (a + b), length.tolist()
+
+
 class CoalDistance:
     """Closest arm/avatar pair with one C++ call per control cycle.
 
@@ -182,12 +209,16 @@ class CoalDistance:
                 "avatar", len(capsules), f"the engine was built for {self._parts} parts"
             )
         objects = self._geometry.geometryObjects
+        rotations, centres, lengths = _segment_frames(
+            np.asarray(capsules.a, dtype=np.float64), np.asarray(capsules.b, dtype=np.float64)
+        )
+        radii = np.asarray(capsules.radius, dtype=np.float64).tolist()
         for k, obj_id in enumerate(self._human_ids):
-            placement, length = _segment_frame(capsules.a[k], capsules.b[k])
             obj = objects[obj_id]
-            obj.placement = placement
-            obj.geometry.radius = float(capsules.radius[k])
-            obj.geometry.halfLength = 0.5 * length
+            obj.placement = pin.SE3(rotations[k], centres[k])
+            shape = obj.geometry
+            shape.radius = radii[k]
+            shape.halfLength = 0.5 * lengths[k]
         self._human_a = np.array(capsules.a, dtype=np.float64)
         self._human_d = np.array(capsules.b, dtype=np.float64) - self._human_a
         len2 = np.einsum("ij,ij->i", self._human_d, self._human_d)
