@@ -160,6 +160,22 @@ def test_body_capsule_contains_torso_keypoints_and_cylinder(n1, n2, n3, n4) -> N
     assert radius >= AvatarDimensions().body_min_radius
 
 
+def test_array_constructor_matches_mapping_constructor() -> None:
+    array = keypoint_array(POSE)
+    velocity = np.arange(27, dtype=float).reshape(9, 3) / 10
+    one = HumanAvatar.from_array(array, velocity)
+    two = HumanAvatar.from_keypoints(POSE, velocities=dict(zip(KEYPOINTS, velocity,
+                                                               strict=True)))
+    for field in ("a", "b", "radius"):
+        np.testing.assert_allclose(getattr(one.capsules(), field), getattr(two.capsules(), field))
+    np.testing.assert_allclose(one.velocity_a, two.velocity_a)
+    np.testing.assert_allclose(one.body_centre,
+                               torso_centre(*(POSE[k] for k in ("left_shoulder", "right_shoulder",
+                                                                  "left_hip", "right_hip"))))
+    array[0] = 99.0  # the avatar keeps its own copy
+    assert one.keypoints["nose"][0] == POSE["nose"][0]
+
+
 def test_avatar_velocities_follow_keypoints() -> None:
     velocity = {k: np.array([0.1, -0.2, 0.05]) for k in POSE}
     avatar = HumanAvatar.from_keypoints(POSE, velocities=velocity)
