@@ -119,7 +119,6 @@ class CoalDistance:
     def __init__(self, arm: PinocchioArm, parts: int = 8) -> None:
         import coal  # pinocchio's collision library; a hard dependency of gptally
 
-        self._coal = coal
         self.arm = arm
         self.model = arm.model
         self._data = self.model.createData()
@@ -131,7 +130,6 @@ class CoalDistance:
         caps = arm.capsules(q_ref)
         frames = arm.joint_placements(q_ref)
         self.link_names = caps.names
-        self._link_radius = np.asarray(caps.radius, dtype=np.float64).copy()
         robot_ids = []
         self._link_joint_ids = [int(j) + 1 for j in arm.link_joints]
         for i, name in enumerate(caps.names):
