@@ -42,7 +42,8 @@ def barriers(draw: st.DrawFn, q: np.ndarray, max_size: int = 5) -> list[Barrier]
         link = draw(st.integers(0, len(LINK_NAMES) - 1))
         t = draw(st.floats(0.0, 1.0))
         point = caps.a[link] + t * (caps.b[link] - caps.a[link])
-        result.append(Barrier(link, point, draw(unit), draw(st.floats(-0.05, 1.0))))
+        velocity = draw(st.none() | arrays(np.float64, 3, elements=st.floats(-0.5, 0.5)))
+        result.append(Barrier(link, point, draw(unit), draw(st.floats(-0.05, 1.0)), velocity))
     return result
 
 
@@ -57,6 +58,8 @@ def _check_constraints(
     assert np.all((nxt >= MODEL.lower - 1e-12) | (dq >= -TOL))
     for pair in pairs:
         rate = pair.normal @ MODEL.point_jacobian(q, pair.link_index, pair.robot_point) @ dq
+        if pair.human_velocity is not None:
+            rate -= pair.normal @ pair.human_velocity  # d_dot = n^T (v_robot - v_human)
         assert rate >= -flt.gamma * (pair.distance - flt.d_min) - 1e-7
 
 
@@ -101,7 +104,13 @@ def test_the_solution_is_the_closest_safe_velocity(
         rows = np.array(
             [p.normal @ MODEL.point_jacobian(q, p.link_index, p.robot_point) for p in pairs]
         )
-        bounds = np.array([-FILTER.gamma * (p.distance - FILTER.d_min) for p in pairs])
+        bounds = np.array(
+            [
+                -FILTER.gamma * (p.distance - FILTER.d_min)
+                + (0.0 if p.human_velocity is None else p.normal @ p.human_velocity)
+                for p in pairs
+            ]
+        )
         bounds += FILTER.margin  # the filter asks for this much to spare
         G, h = -rows, -bounds
     else:
@@ -265,3 +274,42 @@ def test_other_backends_by_name() -> None:
 def test_bad_filter_arguments_raise(kwargs: dict[str, float]) -> None:
     with pytest.raises(InvalidInputError):
         SafetyFilter(MODEL, **kwargs)  # type: ignore[arg-type]
+
+
+def test_a_person_walking_in_makes_the_arm_back_off() -> None:
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    up = np.array([0.0, 0.0, 1.0])
+    # far enough that a still hand allows anything, but the hand rises at 0.5 m/s
+    rising = Barrier(6, tcp, up, 0.2, np.array([0.0, 0.0, 0.5]))
+    result = FILTER.filter(q, np.zeros(6), [rising])
+    assert result.found and result.status == "solved"
+    rate = up @ MODEL.point_jacobian(q, 6, tcp) @ result.dq
+    assert rate >= 0.5 - FILTER.gamma * (0.2 - FILTER.d_min) - TOL > 0.0
+    bad = Barrier(6, tcp, up, 0.2, np.array([0.0, math.nan, 0.0]))
+    assert FILTER.filter(q, np.zeros(6), [bad]).status == "invalid_input"
+
+
+class _PublicOnly:
+    """A model with only the public BarrierModel surface (no UR5e internals)."""
+
+    def __init__(self, model: UR5e) -> None:
+        self._model = model
+        self.lower, self.upper = model.lower, model.upper
+        self.velocity_limit = model.velocity_limit
+        self.joint_names, self.link_names = model.joint_names, model.link_names
+
+    def projected_point_jacobians(self, q, link_indices, points, directions):  # type: ignore[no-untyped-def]
+        return self._model.projected_point_jacobians(q, link_indices, points, directions)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.data(), joints, velocities)
+def test_any_model_with_the_public_surface_gives_the_same_answers(
+    data: st.DataObject, q: np.ndarray, ref: np.ndarray
+) -> None:
+    pairs = data.draw(barriers(q))
+    generic = SafetyFilter(_PublicOnly(MODEL)).filter(q, ref, pairs)
+    fresh = SafetyFilter(MODEL).filter(q, ref, pairs)
+    assert generic.status == fresh.status
+    np.testing.assert_allclose(generic.dq, fresh.dq, atol=1e-9)

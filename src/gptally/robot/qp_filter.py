@@ -15,7 +15,8 @@ reference that keeps the arm within its limits and slows its approach to the per
 The barrier row is the first-order condition ``d_dot >= -gamma (d - d_min)`` for one
 arm/person pair (:class:`Barrier`): ``d`` is the distance between the two witness points,
 ``n`` the unit normal from the person's witness point to the robot's, and ``J_p`` the
-linear Jacobian of the robot's witness point (``d_dot = n^T v_robot`` for a still person).
+linear Jacobian of the robot's witness point (``d_dot = n^T (v_robot - v_human)``; the
+person's velocity, when given, shifts the bound).
 Far from the person the barrier is loose; at ``d = d_min`` the arm may not come closer;
 below ``d_min`` it must move away. A joint already outside its range is never pushed
 further out (its bound towards the limit is 0), nor forced back in one step.
@@ -143,7 +144,12 @@ class BarrierModel(Protocol):
 class Barrier(NamedTuple):
     """One arm/person pair for the distance barrier.
 
-    A ``NamedTuple`` (cheap to build every control cycle).
+    A ``NamedTuple`` (cheap to build every control cycle). From a
+    :class:`gptally.perception.distance.ClosestPair` ``p`` (whose normal points from the
+    robot to the person)::
+
+        Barrier(p.robot_capsule, p.robot_point, -p.normal, p.signed_distance,
+                p.human_velocity)
 
     Attributes:
         link_index: index of the robot primitive (``UR5e.link_names``) carrying the point.
@@ -152,12 +158,17 @@ class Barrier(NamedTuple):
             It is normalised by the filter; a zero vector is invalid input.
         distance: distance between the two witness points [m] (negative when the
             primitives overlap).
+        human_velocity: velocity of the person's witness point [m/s], or None for a
+            still person. With it the barrier reads
+            ``n^T (J_p dq - v_h) >= -gamma (d - d_min)``: a person walking into the arm
+            makes it back off.
     """
 
     link_index: int
     robot_point: NDArray[np.float64]
     normal: NDArray[np.float64]
     distance: float
+    human_velocity: NDArray[np.float64] | None = None
 
 
 class FilterResult(NamedTuple):
@@ -452,6 +463,15 @@ class SafetyFilter:
                             start, "invalid_input", f"unknown barrier link index {link}", dropped
                         )
                     nx, ny, nz = nx / length, ny / length, nz / length
+                    bound = -gamma * (d - d_min)
+                    if barrier.human_velocity is not None:
+                        vx, vy, vz = _three(barrier.human_velocity)
+                        along = nx * vx + ny * vy + nz * vz
+                        if not math.isfinite(along):
+                            return self._stop(
+                                start, "invalid_input", "a human velocity is NaN or inf", dropped
+                            )
+                        bound += along  # d_dot = n^T (v_robot - v_human)
                     # [n, p x n]: the barrier row is this "wrench" times the world Jacobian
                     wrenches += (
                         nx,
@@ -465,7 +485,7 @@ class SafetyFilter:
                     if generic:
                         self._points.append((px, py, pz))
                     distances.append(d)
-                    bounds.append(-gamma * (d - d_min))
+                    bounds.append(bound)
             except (TypeError, ValueError, AttributeError) as error:
                 return self._stop(start, "invalid_input", f"malformed barrier: {error}", dropped)
             rows = self._rows(q_arr, links, wrenches)
