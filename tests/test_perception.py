@@ -34,6 +34,7 @@ from gptally.perception import (
     TrackerConfig,
     deproject,
     deproject_masked,
+    deproject_pixels,
     from_landmarks,
     keypoint_array,
     torso_centre,
@@ -261,6 +262,34 @@ def test_bad_depth_or_pixel_is_never_a_point(u, v, depth) -> None:  # type: igno
     result = deproject_masked([50, u], [50, v], [1.0, depth], INTRINSICS)
     assert result.valid.tolist() == [True, False]
     assert np.isfinite(result.points[0]).all() and np.isnan(result.points[1]).all()
+
+
+def test_pixel_keypoints_with_bad_depth_are_held_by_the_tracker() -> None:
+    ext = random_extrinsics(7)
+    inverse = np.linalg.inv(ext.matrix)
+    depth_image = np.zeros((480, 640))
+    pixels = {}
+    for name, point in POSE.items():  # project the user into the camera
+        x, y, z = (inverse @ np.append(point, 1.0))[:3]
+        z = abs(z) + 0.5  # keep every keypoint in front of the camera
+        u, v = INTRINSICS.fx * x / z + INTRINSICS.cx, INTRINSICS.fy * y / z + INTRINSICS.cy
+        u, v = float(np.clip(u, 0, 639)), float(np.clip(v, 0, 479))
+        pixels[name] = (u, v)
+        depth_image[round(v), round(u)] = z
+    frame = deproject_pixels(pixels, depth_image, INTRINSICS, ext)
+    assert all(np.isfinite(p).all() for p in frame.values())
+    tracker = HumanTracker(TrackerConfig(region_centre=(0.0, 0.0, 0.0), region_radius=100.0))
+    tracker.update(frame, 0.0)
+    u, v = pixels["right_wrist"]
+    depth_image[round(v), round(u)] = 0.0  # the depth camera lost the wrist
+    broken = deproject_pixels(pixels, depth_image, INTRINSICS, ext)
+    assert np.isnan(broken["right_wrist"]).all()
+    state = tracker.update(broken, 0.03)
+    assert state.keypoint_status["right_wrist"] is KeypointStatus.NOT_FINITE
+    assert state.avatar is not None
+    np.testing.assert_allclose(state.avatar.keypoints["right_wrist"], frame["right_wrist"])
+    outside = deproject_pixels({"nose": (-5.0, 10.0)}, depth_image, INTRINSICS)
+    assert np.isnan(outside["nose"]).all()
 
 
 def test_camera_parameters_are_validated() -> None:

@@ -18,6 +18,8 @@ from gptally.perception.camera import (
     PinholeIntrinsics,
     deproject,
     deproject_masked,
+    deproject_pixels,
+    sample_depth,
 )
 from gptally.perception.coal_distance import CoalDistance, PinocchioArm
 from gptally.perception.distance import (
@@ -92,8 +94,10 @@ __all__ = [
     "closest_from_capsules",
     "deproject",
     "deproject_masked",
+    "deproject_pixels",
     "from_landmarks",
     "human_avatar",
     "keypoint_array",
+    "sample_depth",
     "torso_centre",
 ]

@@ -24,6 +24,7 @@ camera's valid range is never turned into a point: :func:`deproject` raises
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -39,6 +40,8 @@ __all__ = [
     "PinholeIntrinsics",
     "deproject",
     "deproject_masked",
+    "deproject_pixels",
+    "sample_depth",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -216,6 +219,62 @@ def deproject(
             f"[{intrinsics.min_depth}, {intrinsics.max_depth}] m and the pixel inside the image",
         )
     return result.points
+
+
+def sample_depth(depth_image: ArrayLike, u: ArrayLike, v: ArrayLike) -> FloatArray:
+    """Depth at pixels ``(u, v)`` of an aligned depth image (nearest pixel) [m].
+
+    Pixels outside the image or non-finite give NaN (then flagged by the deprojection).
+
+    Args:
+        depth_image: shape ``(height, width)`` [m].
+        u: pixel columns [px]; v: pixel rows [px] (same shape).
+    """
+    image = np.asarray(depth_image, dtype=np.float64)
+    if image.ndim != 2:
+        raise InvalidInputError("depth_image", image.shape, "expected (height, width)")
+    uu, vv = np.broadcast_arrays(np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64))
+    with np.errstate(invalid="ignore"):
+        cols = np.rint(uu)
+        rows = np.rint(vv)
+        inside = (
+            np.isfinite(cols) & np.isfinite(rows)
+            & (cols >= 0) & (cols < image.shape[1]) & (rows >= 0) & (rows < image.shape[0])
+        )
+    out = np.full(uu.shape, np.nan)
+    out[inside] = image[rows[inside].astype(np.intp), cols[inside].astype(np.intp)]
+    return out
+
+
+def deproject_pixels(
+    pixels: Mapping[str, tuple[float, float]],
+    depth_image: ArrayLike,
+    intrinsics: PinholeIntrinsics,
+    extrinsics: CameraExtrinsics | None = None,
+) -> dict[str, FloatArray]:
+    """Named pixels (e.g. a 2D pose estimator's keypoints) -> base-frame points.
+
+    This is how a 2D model plugs into the tracker: each named pixel is looked up in the
+    aligned depth image and deprojected. A keypoint whose depth is missing, 0 or out of
+    range comes back as NaN, which :class:`~gptally.perception.tracker.HumanTracker`
+    flags (``NOT_FINITE``) and replaces by its last good value.
+
+    Args:
+        pixels: name -> ``(u, v)`` [px].
+        depth_image: aligned depth image, ``(height, width)`` [m].
+        intrinsics: pinhole intrinsics and valid depth range.
+        extrinsics: camera -> base transform; identity when None.
+
+    Returns:
+        name -> ``(3,)`` point [m], NaN where not deprojectable.
+    """
+    names = list(pixels)
+    if not names:
+        return {}
+    uv = np.array([pixels[name] for name in names], dtype=np.float64).reshape(len(names), 2)
+    depth = sample_depth(depth_image, uv[:, 0], uv[:, 1])
+    points = deproject_masked(uv[:, 0], uv[:, 1], depth, intrinsics, extrinsics).points
+    return {name: points[row] for row, name in enumerate(names)}
 
 
 def _finite(value: object) -> bool:
