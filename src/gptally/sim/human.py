@@ -1,0 +1,255 @@
+"""A scripted person for the layouts of Fig. 4.3, following Alg. 3 and Alg. 4.
+
+Alg. 3 (Layouts 1-2), for each of the user's cubes: reach for it, wait 3 s, carry it to the
+user's stack, bring the hand back, and wait until the robot has placed its own cube before
+reaching for the next one (the robot and the user "work at the same pace", Section 4.3.1).
+Alg. 4 (Layout 3): put the hand forward on the table once, then keep it still.
+
+Hands move along minimum-jerk profiles (``10 s^3 - 15 s^4 + 6 s^5``, the classic model of
+human point-to-point reaching, Flash & Hogan 1985) with durations from a human-like mean
+speed, each duration and target jittered a little by a seeded random generator. The elbows
+follow from a two-link arm between shoulder and wrist. Every camera frame adds seeded
+Gaussian noise to the nine keypoints (the depth camera and pose estimator are not exact).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gptally.errors import InvalidInputError
+from gptally.perception.keypoints import KEYPOINTS
+from gptally.sim.layouts import CUBE_SIZE, USER_POSE, Layout
+
+__all__ = ["HandMove", "ScriptedHuman", "minimum_jerk"]
+
+FloatArray = NDArray[np.float64]
+
+#: Upper-arm and forearm lengths of the two-link arm [m] (adult proportions).
+UPPER_ARM: Final = 0.30
+FOREARM: Final = 0.28
+#: Mean hand speed of a reach [m/s] (unhurried reaching is 0.3-0.5 m/s).
+REACH_SPEED: Final = 0.35
+#: Wait with the hand on the cube before placing it, Alg. 3 [s].
+PICK_WAIT_S: Final = 3.0
+#: The wrist is this far from the cube centre while holding it (toward the user, above) [m].
+_GRIP_OFFSET: Final = np.array([0.06, 0.0, 0.03])
+
+
+def minimum_jerk(s: float) -> float:
+    """Minimum-jerk position profile on [0, 1]: ``10 s^3 - 15 s^4 + 6 s^5``."""
+    if s <= 0.0:
+        return 0.0
+    if s >= 1.0:
+        return 1.0
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+@dataclass(frozen=True)
+class HandMove:
+    """One straight minimum-jerk move of a wrist.
+
+    Attributes:
+        start: wrist position at ``t0`` [m].
+        end: wrist position at ``t0 + duration`` [m].
+        t0: start time [s].
+        duration: move duration [s].
+    """
+
+    start: tuple[float, float, float]
+    end: tuple[float, float, float]
+    t0: float
+    duration: float
+
+    def at(self, t: float) -> FloatArray:
+        """Wrist position at ``t`` [m]."""
+        s = minimum_jerk((t - self.t0) / self.duration)
+        a = np.asarray(self.start)
+        return np.asarray(a + s * (np.asarray(self.end) - a), dtype=np.float64)
+
+    def finished(self, t: float) -> bool:
+        """True once the move is over."""
+        return t >= self.t0 + self.duration
+
+
+class _Hand:
+    def __init__(self, rest: FloatArray) -> None:
+        self.rest = rest.copy()
+        self.move: HandMove | None = None
+        self.position = rest.copy()
+
+    def go(self, target: FloatArray, t: float, duration: float) -> None:
+        start = tuple(float(v) for v in self.position)
+        end = tuple(float(v) for v in target)
+        self.move = HandMove(start, end, t, duration)  # type: ignore[arg-type]
+
+    def update(self, t: float) -> None:
+        if self.move is not None:
+            self.position = self.move.at(t)
+
+    def idle(self, t: float) -> bool:
+        return self.move is None or self.move.finished(t)
+
+
+class ScriptedHuman:
+    """The user of one layout, scripted by Alg. 3 (Layouts 1-2) or Alg. 4 (Layout 3).
+
+    Args:
+        layout: the layout.
+        seed: seed of the timing/target jitter and of the keypoint noise.
+        noise: standard deviation of the keypoint measurement noise [m].
+        jitter: relative standard deviation of move durations, and of targets [m / 10].
+
+    Call :meth:`update` with the time and how many cubes the robot has placed, then
+    :meth:`keypoints` for the camera frame.
+    """
+
+    def __init__(self, layout: Layout, *, seed: int = 0, noise: float = 0.002,
+                 jitter: float = 0.08) -> None:
+        if not (math.isfinite(noise) and noise >= 0.0):
+            raise InvalidInputError("noise", noise, "must be finite and >= 0 [m]")
+        if not (math.isfinite(jitter) and 0.0 <= jitter < 0.5):
+            raise InvalidInputError("jitter", jitter, "must lie in [0, 0.5)")
+        self.layout = layout
+        self.noise = float(noise)
+        self.jitter = float(jitter)
+        self._plan_rng = np.random.default_rng([seed, 1])
+        self._noise_rng = np.random.default_rng([seed, 2])
+        self._base = {k: np.asarray(v, dtype=np.float64) for k, v in USER_POSE.items()}
+        self._hands = {
+            "left": _Hand(self._base["left_wrist"]),
+            "right": _Hand(self._base["right_wrist"]),
+        }
+        self._cube = 0  # index of the user's current cube
+        self._phase = "start"
+        self._phase_until = 0.0
+        self._active = "left"
+        self._stacked = 0
+        self.placed = 0
+        self._names = KEYPOINTS
+
+    # ----------------------------------------------------------------- script
+    @property
+    def phase(self) -> str:
+        """Current step of the script (``reach``, ``wait``, ``place``, ``return``, ...)."""
+        return self._phase
+
+    @property
+    def done(self) -> bool:
+        """True when the user has nothing left to do."""
+        return self._phase == "done"
+
+    def _duration(self, a: FloatArray, b: FloatArray) -> float:
+        base = float(np.linalg.norm(b - a)) / REACH_SPEED
+        base = min(max(base, 0.6), 2.5)
+        return base * float(1.0 + self.jitter * self._plan_rng.standard_normal())
+
+    def _target(self, point: FloatArray) -> FloatArray:
+        offset = 0.1 * self.jitter * self._plan_rng.standard_normal(3)
+        offset[2] = abs(offset[2])
+        return np.asarray(point + offset * np.array([1.0, 1.0, 0.2]), dtype=np.float64)
+
+    def update(self, t: float, robot_placed: int) -> None:
+        """Advance the script to time ``t`` [s]; ``robot_placed`` cubes placed by the robot."""
+        layout = self.layout
+        if layout.handover_hand is not None:
+            self._update_handover(t)
+        else:
+            self._update_stacking(t, robot_placed)
+        for hand in self._hands.values():
+            hand.update(t)
+
+    def _update_handover(self, t: float) -> None:
+        assert self.layout.handover_hand is not None
+        hand = self._hands["right"]
+        if self._phase == "start":
+            wrist = np.asarray(self.layout.handover_hand[0], dtype=np.float64)
+            hand.go(wrist, t, self._duration(hand.position, wrist))
+            self._phase = "position"
+        elif self._phase == "position" and hand.idle(t):
+            self._phase = "still"  # Alg. 4: the user does nothing else
+
+    def _update_stacking(self, t: float, robot_placed: int) -> None:
+        layout = self.layout
+        cubes = layout.user_cubes
+        phase = self._phase
+        if phase in ("start", "wait_robot"):
+            if self._cube >= len(cubes):
+                self._phase = "done"
+                return
+            if phase == "wait_robot" and robot_placed < self._cube:
+                return  # Alg. 3: wait until the robot has placed its object
+            point, side = cubes[self._cube]
+            self._active = side
+            hand = self._hands[side]
+            target = self._target(np.asarray(point) + _GRIP_OFFSET)
+            hand.go(target, t, self._duration(hand.position, target))
+            self._phase = "reach"
+        elif phase == "reach" and self._hands[self._active].idle(t):
+            self._phase = "wait"
+            self._phase_until = t + PICK_WAIT_S
+        elif phase == "wait" and t >= self._phase_until:
+            assert layout.user_stack is not None
+            stack = np.asarray(layout.user_stack, dtype=np.float64)
+            top = stack + np.array([0.0, 0.0, CUBE_SIZE * (self._stacked + 0.5)])
+            hand = self._hands[self._active]
+            target = self._target(top + _GRIP_OFFSET)
+            hand.go(target, t, self._duration(hand.position, target))
+            self._phase = "place"
+        elif phase == "place" and self._hands[self._active].idle(t):
+            self._stacked += 1
+            self.placed += 1
+            hand = self._hands[self._active]
+            hand.go(hand.rest, t, self._duration(hand.position, hand.rest))
+            self._phase = "return"
+        elif phase == "return" and self._hands[self._active].idle(t):
+            self._cube += 1
+            self._phase = "wait_robot"
+
+    # ----------------------------------------------------------------- keypoints
+    def true_keypoints(self) -> dict[str, FloatArray]:
+        """The nine keypoints without measurement noise (base frame [m])."""
+        points = dict(self._base)
+        for side in ("left", "right"):
+            wrist = self._hands[side].position
+            shoulder = self._base[f"{side}_shoulder"]
+            points[f"{side}_wrist"] = wrist
+            points[f"{side}_elbow"] = _elbow(shoulder, wrist, -1.0 if side == "left" else 1.0)
+        # the head leans toward a hand that reaches far forward
+        reach = min(float(self._hands[s].position[0]) for s in ("left", "right"))
+        lean = max(0.0, 0.62 - reach) * 0.3
+        points["nose"] = self._base["nose"] - np.array([lean, 0.0, 0.5 * lean])
+        return points
+
+    def keypoints(self) -> dict[str, tuple[float, float, float]]:
+        """One camera frame: the nine keypoints with seeded measurement noise [m]."""
+        points = self.true_keypoints()
+        noise = self._noise_rng.normal(0.0, self.noise, (len(self._names), 3))
+        out: dict[str, tuple[float, float, float]] = {}
+        for row, name in enumerate(self._names):
+            x, y, z = (points[name] + noise[row]).tolist()
+            out[name] = (x, y, z)
+        return out
+
+    def hand_position(self, side: str = "right") -> FloatArray:
+        """Current wrist position of one hand [m]."""
+        return self._hands[side].position.copy()
+
+
+def _elbow(shoulder: FloatArray, wrist: FloatArray, side: float) -> FloatArray:
+    """Elbow of a two-link arm shoulder -> wrist, bent down and outward."""
+    delta = wrist - shoulder
+    d = float(np.linalg.norm(delta))
+    d = min(max(d, 1e-3), UPPER_ARM + FOREARM - 1e-3)
+    u = delta / max(float(np.linalg.norm(delta)), 1e-9)
+    a = (UPPER_ARM**2 - FOREARM**2 + d * d) / (2.0 * d)
+    h = math.sqrt(max(UPPER_ARM**2 - a * a, 0.0))
+    hint = np.array([0.0, 0.4 * side, -1.0])
+    perp = hint - float(hint @ u) * u
+    norm = float(np.linalg.norm(perp))
+    perp = perp / norm if norm > 1e-9 else np.array([0.0, 0.0, -1.0])
+    return np.asarray(shoulder + a * u + h * perp, dtype=np.float64)

@@ -1,0 +1,144 @@
+"""The three layouts of the safety-evaluation experiment (Section 4.3, Fig. 4.3), in one place.
+
+Robot base frame, metres: the table top is ``z = 0``, the user sits across the table at
+about ``x = 0.9`` (shoulders) facing the robot along ``-x``; the user's right is ``+y``.
+Cubes have 5 cm edges; positions are cube centres on the table.
+
+* **Layout 1** (non-challenging): the robot's cubes lie on its side (``+y``, the user's
+  right), the user's on the other side (``-y``); each stacks on its own side. One cube of
+  each lies near the centre line, where the two reach toward each other briefly.
+* **Layout 2** (moderate): every cube lies in the centre of the table; the user reaches
+  into the centre from both sides, the robot stacks on ``+y``, the user on ``-y``.
+* **Layout 3** (challenging): the robot hands its cubes into the user's still right hand,
+  placed forward on the table in front of the user (Alg. 4).
+
+What the thesis gives is qualitative (Fig. 4.3); the numbers below are gptally's, chosen so
+that the experiment reproduces the thesis's findings (Tables 5.2-5.4) with the Safety Index
+defaults of ``docs/safety_index.md`` (which are not tuned here):
+
+* the user's cubes are close enough to the robot's path that the user's hand comes within
+  the 0.4-0.5 m at which GPT_f = 1.0 and 1.5 stop the arm, but not within the 0.24 m at
+  which GPT_f = 0.5 stops it, except in the central convergences;
+* in Layout 3 the cube is handed over when the gripper is held within
+  ``handover_distance`` = 0.32 m (surface to surface) of the hand: beyond where GPT_f = 0.5
+  stops (~0.24 m with the arm closing in) and well inside where 1.0 and 1.5 stop
+  (~0.39-0.46 m), so only 0.5 completes (Table 5.4). The handover target itself lies
+  0.17 m above the hand's surface, inside the ISO/TS 15066 floor's zone, so an arm with
+  GPT_f = 0 (no SI slowing) is still slowed by the floor near the hand (issue 8).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+from gptally.errors import InvalidInputError
+
+__all__ = ["CUBE_SIZE", "LAYOUTS", "Layout", "get_layout"]
+
+Point = tuple[float, float, float]
+
+#: Cube edge [m].
+CUBE_SIZE: Final = 0.05
+_Z: Final = CUBE_SIZE / 2
+
+#: The seated user's resting pose (nine keypoints, base frame [m]).
+USER_POSE: Final[dict[str, Point]] = {
+    "nose": (1.22, 0.0, 0.62),
+    "left_shoulder": (1.28, -0.19, 0.42),
+    "right_shoulder": (1.28, 0.19, 0.42),
+    "left_elbow": (1.24, -0.26, 0.16),
+    "right_elbow": (1.24, 0.26, 0.16),
+    "left_wrist": (1.10, -0.24, 0.02),
+    "right_wrist": (1.10, 0.24, 0.02),
+    "left_hip": (1.33, -0.15, -0.08),
+    "right_hip": (1.33, 0.15, -0.08),
+}
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One layout of Fig. 4.3.
+
+    Attributes:
+        number: 1, 2 or 3.
+        name: a short description.
+        robot_cubes: the cubes the robot moves, in order [m].
+        robot_stack: where the robot stacks (Layouts 1-2) [m] (table level).
+        user_cubes: the cubes the user moves (Alg. 3), in order, each with the hand that
+            takes it (``"left"`` / ``"right"``) [m].
+        user_stack: where the user stacks [m] (table level).
+        handover_hand: Layout 3: the user's still hand (wrist, elbow) [m], else None.
+        handover_height: Layout 3: TCP height above the palm centre at the target [m].
+        handover_distance: Layout 3: the cube is taken when the gripper is held within this
+            surface distance of the hand [m].
+        nominal_speed: the arm's nominal TCP speed [m/s] before safety scaling.
+        travel_height: height of the transfer moves [m].
+        grasp_height: TCP height when grasping a cube on the table [m].
+        dwell_s: time to close or open the gripper [s].
+        thesis_time_s: the thesis's completion times for GPT_f 0.5 / 1.0 / 1.5 [s]
+            (None: TIMEOUT), Tables 5.2-5.4.
+    """
+
+    number: int
+    name: str
+    robot_cubes: tuple[Point, ...]
+    robot_stack: Point | None
+    user_cubes: tuple[tuple[Point, str], ...]
+    user_stack: Point | None
+    handover_hand: tuple[Point, Point] | None = None
+    handover_height: float = 0.0
+    handover_distance: float = 0.0
+    nominal_speed: float = 0.1
+    travel_height: float = 0.2
+    grasp_height: float = _Z + 0.005
+    dwell_s: float = 0.5
+
+    @property
+    def handover(self) -> bool:
+        """True for the hand-over layout (3)."""
+        return self.handover_hand is not None
+
+
+LAYOUTS: Final[dict[int, Layout]] = {
+    1: Layout(
+        number=1,
+        name="cubes on either side, each stacks on its own side",
+        robot_cubes=((0.34, 0.10, _Z), (0.30, 0.20, _Z), (0.36, 0.04, _Z), (0.28, 0.28, _Z)),
+        robot_stack=(0.12, 0.42, 0.0),
+        user_cubes=(((0.74, -0.06, _Z), "left"), ((0.76, -0.12, _Z), "left"),
+                    ((0.72, -0.02, _Z), "left"), ((0.80, -0.20, _Z), "left")),
+        user_stack=(1.00, -0.40, 0.0),
+    ),
+    2: Layout(
+        number=2,
+        name="cubes in the centre, the user reaches both sides",
+        robot_cubes=((0.36, 0.06, _Z), (0.38, -0.04, _Z), (0.34, 0.12, _Z), (0.40, 0.00, _Z)),
+        robot_stack=(0.12, 0.42, 0.0),
+        user_cubes=(((0.74, 0.04, _Z), "right"), ((0.74, -0.08, _Z), "left"),
+                    ((0.72, 0.12, _Z), "right"), ((0.76, -0.04, _Z), "left")),
+        user_stack=(1.00, -0.40, 0.0),
+    ),
+    3: Layout(
+        number=3,
+        name="the arm hands cubes into the user's still hand",
+        robot_cubes=((0.30, 0.30, _Z), (0.22, 0.22, _Z), (0.36, 0.22, _Z)),
+        robot_stack=None,
+        user_cubes=(),
+        user_stack=None,
+        handover_hand=((0.72, 0.06, 0.05), (0.95, 0.18, 0.16)),
+        handover_height=0.32,
+        handover_distance=0.32,
+    ),
+}
+
+
+def get_layout(number: int) -> Layout:
+    """The layout ``number`` (1, 2 or 3).
+
+    Raises:
+        InvalidInputError: any other number.
+    """
+    if isinstance(number, bool) or number not in LAYOUTS:
+        raise InvalidInputError("layout", number, "expected 1, 2 or 3 (Fig. 4.3)")
+    return LAYOUTS[number]

@@ -1,0 +1,264 @@
+"""Run one simulated experiment of Section 4.3 end to end: the main job of ``gptally simulate``.
+
+Every 2 ms (500 Hz) of simulated time: the scripted person moves (Alg. 3 / Alg. 4), the
+camera delivers a keypoint frame at its own rate through the real perception pipeline
+(:class:`gptally.perception.HumanTracker`: gating, held values, velocities), the slow loop
+is stepped at its own period (deterministically: one seed, one run), the orchestrator's fast
+loop runs one cycle and the kinematic UR5e integrates the command.
+
+A run ends when the robot's cubes are all placed (completed), or as TIMEOUT when the task
+made no progress for ``stuck_timeout_s`` = 20 s (Table 5.4: "When the robot was stuck for
+more than 20 seconds, the experiment was stopped"), or at ``max_time_s``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from gptally.decision import Decider
+from gptally.errors import InvalidInputError
+from gptally.llm.base import LLM
+from gptally.robot.simulated import SimulatedArm
+from gptally.robot.ur5e import UR5e
+from gptally.safety_index import GPT_FACTOR_MAX, GPT_FACTOR_MIN, SafetyIndexParams
+from gptally.sim.human import ScriptedHuman
+from gptally.sim.layouts import Layout, get_layout
+from gptally.sim.task import StackingTask
+from gptally.ssm import SpeedGovernor
+from gptally.system.interfaces import TrackerFeed
+from gptally.system.language_loop import LanguageLoop, default_decider
+from gptally.system.orchestrator import GPTally, SystemConfig
+from gptally.system.records import EventLog, LanguageState, TimeSeries
+
+__all__ = ["SimulationConfig", "SimulationResult", "check_gpt_factor", "simulate"]
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Timing of a simulated run.
+
+    Attributes:
+        rate: fast-loop and arm rate [Hz].
+        camera_rate: keypoint frames per second [Hz] (30: a RealSense D435 colour stream).
+        slow_period: slow-loop period [s].
+        stuck_timeout_s: no task progress for this long is a TIMEOUT [s] (Table 5.4).
+        max_time_s: hard limit on simulated time [s].
+        noise: keypoint noise [m].
+        record_period: time-series sampling period [s].
+    """
+
+    rate: float = 500.0
+    camera_rate: float = 30.0
+    slow_period: float = 0.1
+    stuck_timeout_s: float = 20.0
+    max_time_s: float = 240.0
+    noise: float = 0.002
+    record_period: float = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("rate", "camera_rate", "slow_period", "stuck_timeout_s", "max_time_s",
+                     "record_period"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise InvalidInputError(name, value, "must be a finite number > 0")
+        if not (math.isfinite(self.noise) and self.noise >= 0):
+            raise InvalidInputError("noise", self.noise, "must be finite and >= 0 [m]")
+
+
+@dataclass
+class SimulationResult:
+    """The outcome of one run (one cell of Tables 5.2-5.4), with its series and events.
+
+    Attributes:
+        layout: layout number.
+        gpt_factor: GPT_f in force at the end of the run.
+        completed: every cube was placed / handed over.
+        timeout: the run was stopped after 20 s without progress.
+        time_s: simulated time at the end of the run [s].
+        avg_speed: mean TCP speed, stops included [m/s].
+        avg_distance: mean distance, arm surface to the closest human part [m].
+        min_distance: its minimum [m].
+        mean_si: mean Safety Index [-].
+        stops: stops (DS > 0.8).
+        decisions: decisions made.
+        withdrawals: withdrawals (h2).
+        objective_changes: changes of objective (h3).
+        cubes: cubes placed / handed over.
+        floor_limited_s: time the SSM floor set the speed [s].
+        seed: the seed.
+        gpt_source: where GPT_f came from (``fixed``, ``offline``, ``llm``, ``fallback``).
+        series: the time series.
+        events: the event log.
+    """
+
+    layout: int
+    gpt_factor: float
+    completed: bool
+    timeout: bool
+    time_s: float
+    avg_speed: float
+    avg_distance: float
+    min_distance: float
+    mean_si: float
+    stops: int
+    decisions: int
+    withdrawals: int
+    objective_changes: int
+    cubes: int
+    floor_limited_s: float
+    seed: int
+    gpt_source: str
+    series: TimeSeries = field(repr=False)
+    events: EventLog = field(repr=False)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON object of ``gptally simulate --json``."""
+        return {
+            "layout": self.layout,
+            "gpt_factor": self.gpt_factor,
+            "gpt_source": self.gpt_source,
+            "completed": self.completed,
+            "timeout": self.timeout,
+            "time_s": round(self.time_s, 3),
+            "avg_speed": round(self.avg_speed, 5),
+            "avg_distance": round(self.avg_distance, 4),
+            "min_distance": round(self.min_distance, 4),
+            "mean_si": round(self.mean_si, 4),
+            "stops": self.stops,
+            "decisions": self.decisions,
+            "withdrawals": self.withdrawals,
+            "objective_changes": self.objective_changes,
+            "cubes": self.cubes,
+            "floor_limited_s": round(self.floor_limited_s, 3),
+            "seed": self.seed,
+        }
+
+
+def check_gpt_factor(value: object) -> float:
+    """A GPT_f given by the user on the command line: a number in [0, 2].
+
+    Raises:
+        InvalidInputError: not a finite number in [0, 2] (language values are clamped,
+            but a number typed by the user is an error).
+    """
+    try:
+        g = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as error:
+        raise InvalidInputError("gpt_factor", value, "expected a number in [0, 2]") from error
+    if not (math.isfinite(g) and GPT_FACTOR_MIN <= g <= GPT_FACTOR_MAX):
+        raise InvalidInputError("gpt_factor", value, "must lie in [0, 2]")
+    return g
+
+
+def simulate(
+    layout: int | Layout,
+    *,
+    gpt_factor: float | None = None,
+    say: str | None = None,
+    condition: str = "",
+    llm: LLM | None = None,
+    decider: Decider | str = "policy",
+    seed: int = 0,
+    config: SimulationConfig | None = None,
+    floor_enabled: bool = True,
+    si_params: SafetyIndexParams | None = None,
+) -> SimulationResult:
+    """Run one experiment of Section 4.3 in simulation.
+
+    Args:
+        layout: 1, 2, 3 or a :class:`Layout`.
+        gpt_factor: GPT_f in [0, 2]; default 1.0 unless ``say`` sets it.
+        say: an utterance said at t = 0 (routed, e.g. to the GPT_f estimate).
+        condition: the user's condition for the decision module.
+        llm: a language model, or None for the offline interpreter.
+        decider: ``"policy"``, ``"llm"``, ``"context"`` or a :class:`Decider`.
+        seed: seed of the person's jitter and of the keypoint noise.
+        config: timing.
+        floor_enabled: the ISO/TS 15066 floor (on by default; off logs a warning).
+        si_params: Safety Index constants (default: the calibrated ones).
+
+    Raises:
+        InvalidInputError: unknown layout, GPT_f outside [0, 2], bad timing.
+    """
+    lay = layout if isinstance(layout, Layout) else get_layout(layout)
+    cfg = config if config is not None else SimulationConfig()
+    g0 = 1.0 if gpt_factor is None else check_gpt_factor(gpt_factor)
+    chosen = default_decider(llm, decider) if isinstance(decider, str) else decider
+    model = UR5e()
+    arm = SimulatedArm(model, rate=cfg.rate, nominal_speed=lay.nominal_speed)
+    feed = TrackerFeed()
+    human = ScriptedHuman(lay, seed=seed, noise=cfg.noise)
+    task = StackingTask(lay)
+    log = EventLog()
+    source = "fixed" if gpt_factor is not None else "default"
+    language = LanguageLoop(llm, decider=chosen, log=log,
+                            initial=LanguageState(gpt_factor=g0, condition=condition,
+                                                  source=source))
+    system_config = SystemConfig(rate=cfg.rate, record_period=cfg.record_period,
+                                 max_cycle_gap=5.0 / cfg.rate)
+    system = GPTally(arm, feed, task, model=model, language=language,
+                     governor=SpeedGovernor(floor_enabled=floor_enabled),
+                     si_params=si_params, config=system_config)
+    if say:
+        language.say(say, at=0.0)
+
+    dt = 1.0 / cfg.rate
+    frame_every = max(1, round(cfg.rate / cfg.camera_rate))
+    slow_every = max(1, round(cfg.slow_period * cfg.rate))
+    max_steps = int(math.ceil(cfg.max_time_s * cfg.rate))
+    stuck_steps = int(round(cfg.stuck_timeout_s * cfg.rate))
+    last_progress = task.progress
+    progress_step = 0
+    completed = timeout = False
+    k = 0
+    t = 0.0
+    step = system.step
+    arm_step = arm.step
+    observe = task.observe
+    while k < max_steps:
+        t = k * dt
+        if k % frame_every == 0:
+            human.update(t, task.placed)
+            feed.update(human.keypoints(), t)
+        if k % slow_every == 0:
+            language.step(t)
+        step(t)
+        observe(system.last_distance, system.last_ee_speed)
+        arm_step()
+        k += 1
+        if task.done:
+            completed = True
+            break
+        progress = task.progress
+        if progress[0] != last_progress[0] or progress[1] < last_progress[1]:
+            last_progress = progress
+            progress_step = k
+        elif k - progress_step >= stuck_steps:
+            timeout = True
+            log.add(k * dt, "timeout", stuck_s=cfg.stuck_timeout_s, cubes=task.placed)
+            break
+    end = k * dt
+    m = system.metrics()
+    state = language.state
+    return SimulationResult(
+        layout=lay.number,
+        gpt_factor=state.gpt_factor,
+        completed=completed,
+        timeout=timeout,
+        time_s=end,
+        avg_speed=m.avg_speed,
+        avg_distance=m.avg_distance,
+        min_distance=m.min_distance,
+        mean_si=m.mean_si,
+        stops=m.stops,
+        decisions=m.decisions,
+        withdrawals=m.withdrawals,
+        objective_changes=m.objective_changes,
+        cubes=task.placed,
+        floor_limited_s=m.floor_limited_s,
+        seed=seed,
+        gpt_source=state.source,
+        series=system.series,
+        events=log,
+    )

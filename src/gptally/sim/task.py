@@ -1,0 +1,237 @@
+"""The robot's side of the stacking experiment: pick each cube, place it, or hand it over.
+
+A :class:`StackingTask` is a :class:`gptally.system.Task`: every cycle it tells the fast loop
+where the TCP should go (a waypoint) and at what nominal speed. Per cube:
+
+* pick (A_flag = picking): above the cube at the travel height, down to the grasp height,
+  close the gripper (``dwell_s``), back up;
+* place (A_flag = placing): above the stack, down onto the stack's top, open the gripper,
+  back up (Layouts 1-2); or, in Layout 3, above the user's hand and down toward it -- the
+  cube is taken once the gripper is held within ``handover_distance`` of the hand (or the
+  handover target is reached), then the arm backs up.
+
+Progress is measured for the TIMEOUT rule of Table 5.4 (:attr:`StackingTask.progress`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gptally.decision import Block, TaskAction
+from gptally.sim.layouts import CUBE_SIZE, Layout
+from gptally.system.interfaces import TaskCommand
+
+__all__ = ["StackingTask", "Waypoint"]
+
+FloatArray = NDArray[np.float64]
+
+#: A waypoint counts as reached within this distance [m].
+REACHED_M: Final = 0.005
+#: Layout 3: the gripper counts as held still below this TCP speed [m/s] ...
+_HOLD_SPEED: Final = 0.01
+#: ... for this long [s].
+_HOLD_S: Final = 0.5
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """One step of the task.
+
+    Attributes:
+        target: TCP target [m], or None for a dwell (gripper closing/opening).
+        action: picking or placing.
+        kind: ``"move"``, ``"grip"``, ``"release"`` or ``"handover"``.
+        dwell_s: dwell duration [s] (grip/release).
+    """
+
+    target: tuple[float, float, float] | None
+    action: TaskAction
+    kind: str = "move"
+    dwell_s: float = 0.0
+
+
+class StackingTask:
+    """Pick-and-place (or hand-over) of the robot's cubes in one layout.
+
+    Args:
+        layout: the layout.
+        hand_position: Layout 3: a callable giving the user's palm centre now [m] (the
+            perceived hand); defaults to the layout's fixed hand.
+    """
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self._cubes: list[tuple[float, float, float]] = list(layout.robot_cubes)
+        self._current: tuple[float, float, float] | None = None
+        self._placed = 0
+        self._plan: list[Waypoint] = []
+        self._index = 0
+        self._dwell_until: float | None = None
+        self._hold_since: float | None = None
+        self._distance = math.inf
+        self._ee_speed = 0.0
+        self._best = math.inf
+        self._completed_waypoints = 0
+        self._next_cube()
+
+    # ------------------------------------------------------------------ planning
+    def _next_cube(self) -> None:
+        if not self._cubes:
+            self._current = None
+            self._plan = []
+            return
+        self._current = self._cubes.pop(0)
+        self._plan = self._pick(self._current) + self._place()
+        self._index = 0
+        self._best = math.inf
+
+    def _pick(self, cube: tuple[float, float, float]) -> list[Waypoint]:
+        lay = self.layout
+        x, y, _ = cube
+        up = (x, y, lay.travel_height)
+        return [
+            Waypoint(up, TaskAction.PICKING),
+            Waypoint((x, y, lay.grasp_height), TaskAction.PICKING),
+            Waypoint(None, TaskAction.PICKING, "grip", lay.dwell_s),
+            Waypoint(up, TaskAction.PLACING),
+        ]
+
+    def _place(self) -> list[Waypoint]:
+        lay = self.layout
+        if lay.handover_hand is not None:
+            palm = self.palm()
+            above = (palm[0], palm[1], palm[2] + lay.handover_height + 0.1)
+            target = (palm[0], palm[1], palm[2] + lay.handover_height)
+            return [
+                Waypoint(above, TaskAction.PLACING),
+                Waypoint(target, TaskAction.PLACING, "handover"),
+                Waypoint(None, TaskAction.PLACING, "release", lay.dwell_s),
+                Waypoint(above, TaskAction.PICKING),
+            ]
+        assert lay.robot_stack is not None
+        sx, sy, sz = lay.robot_stack
+        top = sz + CUBE_SIZE * self._placed + lay.grasp_height
+        up = (sx, sy, max(lay.travel_height, top + 0.1))
+        return [
+            Waypoint(up, TaskAction.PLACING),
+            Waypoint((sx, sy, top), TaskAction.PLACING),
+            Waypoint(None, TaskAction.PLACING, "release", lay.dwell_s),
+            Waypoint(up, TaskAction.PICKING),
+        ]
+
+    def palm(self) -> tuple[float, float, float]:
+        """Layout 3: the palm centre of the still hand (7 cm beyond the wrist) [m]."""
+        assert self.layout.handover_hand is not None
+        wrist = np.asarray(self.layout.handover_hand[0])
+        elbow = np.asarray(self.layout.handover_hand[1])
+        along = wrist - elbow
+        palm = wrist + 0.07 * along / float(np.linalg.norm(along))
+        x, y, z = palm.tolist()
+        return (x, y, z)
+
+    # ------------------------------------------------------------------ Task protocol
+    @property
+    def done(self) -> bool:
+        """True once every cube is placed (or handed over)."""
+        return self._current is None
+
+    @property
+    def placed(self) -> int:
+        """Cubes placed or handed over so far."""
+        return self._placed
+
+    @property
+    def progress(self) -> tuple[int, float]:
+        """(waypoints completed, best remaining distance to the current waypoint [m])."""
+        return self._completed_waypoints, self._best
+
+    @property
+    def waypoint(self) -> Waypoint | None:
+        """The current waypoint."""
+        if self._current is None:
+            return None
+        return self._plan[self._index]
+
+    def observe(self, distance: float, ee_speed: float) -> None:
+        """The fast loop's distance to the person [m] and TCP speed [m/s] (Layout 3)."""
+        self._distance = distance
+        self._ee_speed = ee_speed
+
+    def command(self, ee_position: FloatArray, now: float) -> TaskCommand:
+        """Advance through the waypoints and return this cycle's command."""
+        while self._current is not None:
+            wp = self._plan[self._index]
+            if wp.target is None:
+                if self._dwell_until is None:
+                    self._dwell_until = now + wp.dwell_s
+                if now >= self._dwell_until:
+                    self._dwell_until = None
+                    if wp.kind == "release":
+                        self._placed += 1
+                    self._advance()
+                    continue
+                return TaskCommand(None, 0.0, wp.action, self._objective(wp))
+            ex, ey, ez = ee_position.tolist()
+            tx, ty, tz = wp.target
+            remaining = math.sqrt((tx - ex) ** 2 + (ty - ey) ** 2 + (tz - ez) ** 2)
+            if remaining < self._best - 0.01:
+                self._best = remaining
+            if remaining <= REACHED_M or self._handed_over(wp, now):
+                self._advance()
+                continue
+            return TaskCommand(np.array(wp.target), self.layout.nominal_speed, wp.action,
+                               self._objective(wp))
+        return TaskCommand(None, 0.0, TaskAction.PLACING, (0.0, 0.0, 0.0))
+
+    def _handed_over(self, wp: Waypoint, now: float) -> bool:
+        if wp.kind != "handover":
+            return False
+        if self._distance <= self.layout.handover_distance and self._ee_speed < _HOLD_SPEED:
+            if self._hold_since is None:
+                self._hold_since = now
+            return now - self._hold_since >= _HOLD_S
+        self._hold_since = None
+        return False
+
+    def _advance(self) -> None:
+        self._completed_waypoints += 1
+        self._best = math.inf
+        self._hold_since = None
+        self._index += 1
+        if self._index >= len(self._plan):
+            self._next_cube()
+
+    def _objective(self, wp: Waypoint) -> tuple[float, float, float]:
+        if wp.action is TaskAction.PICKING and self._current is not None:
+            return self._current
+        lay = self.layout
+        if lay.handover_hand is not None:
+            return self.palm()
+        assert lay.robot_stack is not None
+        return lay.robot_stack
+
+    def remaining_blocks(self) -> tuple[Block, ...]:
+        """The robot's cubes still on the table besides the current one (box1, box2, ...)."""
+        return tuple(Block(f"box{i + 1}", p) for i, p in enumerate(self._cubes))
+
+    def change_objective(self, block: Block) -> bool:
+        """Go for ``block`` instead of the current cube; only before the grasp (h3)."""
+        wp = self.waypoint
+        if wp is None or self._current is None or wp.action is not TaskAction.PICKING:
+            return False
+        if self._index > 1 or wp.kind != "move":
+            return False
+        for i, p in enumerate(self._cubes):
+            if math.dist(p, block.position) < 1e-6:
+                self._cubes[i] = self._current
+                self._current = p
+                self._plan = self._pick(p) + self._place()
+                self._index = 0
+                self._best = math.inf
+                return True
+        return False

@@ -1,0 +1,415 @@
+"""The slow loop: language work and decisions, off the control path.
+
+The fast loop never waits for anything here. It *posts* two immutable records -- the
+:class:`WorldView` (where the arm and the person are, a few times a second) and, while the
+arm is stopped, the :class:`StopRequest` -- and *reads* two immutable records that this loop
+publishes by swapping one reference: the :class:`~gptally.system.records.LanguageState`
+(GPT_f, condition, spatial requests) and the latest :class:`DecisionRecord`.
+
+Per utterance (Section 3.3.1, Prompt 1-6): route it, then
+
+* ``safety``: GPT_f (Prompt 2 or the offline interpreter); a failed model request never
+  lowers the factor in force (the language module guarantees it, the fallback is logged);
+* ``condition``: the decider compiles it (:meth:`gptally.decision.Decider.prepare`);
+* ``withdraw``: a spatial request that moves the parking position, checked by Eq. 3.13-3.14;
+* ``objective``: a spatial query resolved to a real remaining block (Eq. 3.12).
+
+While the arm is stopped the :class:`gptally.decision.DecisionCycle` decides at the stop and
+again after every 2 s of waiting (Section 3.6).
+
+Two ways to run it: :meth:`LanguageLoop.step` from the caller's own clock (deterministic:
+the simulation steps it every ``period`` of simulated time, so one seed gives one run), or
+:meth:`LanguageLoop.start` in a background thread for a real robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from gptally.constraints import Constraints, GoToObject, GoToParking
+from gptally.decision import (
+    ContextRulesDecider,
+    Decider,
+    DecisionContext,
+    DecisionCycle,
+    DecisionOutcome,
+    PolicyDecider,
+)
+from gptally.decision.decision import Decision
+from gptally.errors import InvalidInputError
+from gptally.language import (
+    estimate_gpt_factor_detailed,
+    interpret_object_query,
+    interpret_withdraw_request,
+    route_detailed,
+)
+from gptally.llm.base import LLM
+from gptally.objective import ObjectiveScene, choose_objective_intent
+from gptally.system.records import EventLog, LanguageState
+from gptally.withdrawal import WithdrawalScene, modified_withdrawal_intent
+from gptally.workspace import DEFAULT_USER_POSITION, Point
+
+__all__ = [
+    "DecisionRecord",
+    "LanguageLoop",
+    "StopRequest",
+    "WaitDecider",
+    "WorldView",
+    "default_decider",
+]
+
+logger = logging.getLogger("gptally.system")
+
+
+@dataclass(frozen=True, slots=True)
+class WorldView:
+    """What the slow loop knows of the scene (posted by the fast loop).
+
+    Attributes:
+        time: when it was posted [s].
+        end_effector: TCP position [m].
+        human_point: closest human point [m].
+        si: Safety Index then [-].
+        blocks: positions of the blocks left besides the current objective [m].
+        stack: where the blocks go [m].
+    """
+
+    time: float
+    end_effector: Point
+    human_point: Point
+    si: float
+    blocks: tuple[Point, ...] = ()
+    stack: Point | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class StopRequest:
+    """The arm is stopped: decide (posted by the fast loop, refreshed while stopped).
+
+    Attributes:
+        stop_id: which stop (increases with every stop).
+        since: when the arm stopped [s].
+        context: the decision state at posting time (``time_stopped_s`` is recomputed).
+    """
+
+    stop_id: int
+    since: float
+    context: DecisionContext
+
+
+@dataclass(frozen=True, slots=True)
+class DecisionRecord:
+    """A decision for one stop (published by the slow loop).
+
+    Attributes:
+        stop_id: the stop it answers.
+        seq: increases with every decision.
+        decision: what to do (the no-answer fallback WAIT already applied).
+        outcome: the decider's outcome (raw answer, latency, source).
+        redecision: True for a re-decision after 2 s of waiting.
+        time: when it was made [s].
+    """
+
+    stop_id: int
+    seq: int
+    decision: Decision
+    outcome: DecisionOutcome
+    redecision: bool
+    time: float
+
+
+@dataclass(frozen=True, slots=True)
+class _Published:
+    """Language results besides GPT_f and the condition, swapped with them."""
+
+    parking: Point | None = None
+    parking_version: int = 0
+    objective: Point | None = None
+    objective_version: int = 0
+
+
+class LanguageLoop:
+    """Route utterances, estimate GPT_f, compile conditions, decide at stops.
+
+    Args:
+        llm: the language model, or None for the offline interpreter.
+        decider: the decider used at stops; default: the policy decider (offline compiler,
+            or the model in structured mode) which applies Prompt 3's context rules when no
+            condition was given.
+        log: the event log shared with the fast loop.
+        initial: the language state at start.
+        constraints: Eq. 3.12-3.15 checks for spatial requests.
+        period: sleep between steps in threaded mode [s].
+        clock: monotonic clock for threaded mode [s].
+        user_position: the user's position for spatial requests [m].
+    """
+
+    def __init__(
+        self,
+        llm: LLM | None = None,
+        *,
+        decider: Decider | None = None,
+        log: EventLog | None = None,
+        initial: LanguageState | None = None,
+        constraints: Constraints | None = None,
+        period: float = 0.05,
+        clock: Callable[[], float] = time.monotonic,
+        user_position: Point = DEFAULT_USER_POSITION,
+    ) -> None:
+        if period <= 0:
+            raise InvalidInputError("period", period, "must be > 0 [s]")
+        self.llm = llm
+        self.decider: Decider = decider if decider is not None else PolicyDecider(llm)
+        self.log = log if log is not None else EventLog()
+        self.constraints = constraints if constraints is not None else Constraints()
+        self.period = float(period)
+        self.clock = clock
+        self.user_position = user_position
+        self._state = initial if initial is not None else LanguageState()
+        self._extra = _Published()
+        self._decision: DecisionRecord | None = None
+        self._seq = 0
+        self._cycle = DecisionCycle(self.decider)
+        self._cycle_stop: int | None = None
+        self._utterances: queue.SimpleQueue[tuple[str, float | None]] = queue.SimpleQueue()
+        self._stop_request: StopRequest | None = None
+        self._world: WorldView | None = None
+        self._thread: threading.Thread | None = None
+        self._running = threading.Event()
+        self._step_lock = threading.Lock()
+        if self._state.condition:
+            self.decider.prepare(self._state.condition)
+
+    # ---------------------------------------------------------------- reading (fast loop)
+    @property
+    def state(self) -> LanguageState:
+        """The language state in force (an immutable record)."""
+        return self._state
+
+    @property
+    def decision(self) -> DecisionRecord | None:
+        """The latest decision, or None."""
+        return self._decision
+
+    @property
+    def parking(self) -> tuple[Point | None, int]:
+        """The language-moved parking position (checked) and its version."""
+        extra = self._extra
+        return extra.parking, extra.parking_version
+
+    @property
+    def objective_request(self) -> tuple[Point | None, int]:
+        """The block the user asked for next (a real remaining one) and its version."""
+        extra = self._extra
+        return extra.objective, extra.objective_version
+
+    # ---------------------------------------------------------------- posting (fast loop)
+    def post_world(self, view: WorldView) -> None:
+        """Post the latest scene (atomic reference swap; never blocks)."""
+        self._world = view
+
+    def post_stop(self, request: StopRequest | None) -> None:
+        """Post the current stop, or None while the arm moves (never blocks)."""
+        self._stop_request = request
+
+    def say(self, text: str, at: float | None = None) -> None:
+        """Queue an utterance (never blocks); ``at`` is its time on the loop's clock [s]."""
+        if not isinstance(text, str):
+            raise InvalidInputError("text", text, "expected the user's words as a string")
+        self._utterances.put((text, at))
+
+    def set_gpt_factor(self, gpt_factor: float, now: float = 0.0, source: str = "fixed") -> None:
+        """Publish a GPT_f directly (validated; e.g. the CLI's ``--gpt-factor``)."""
+        old = self._state
+        self._state = replace(old, gpt_factor=float(gpt_factor), source=source,
+                              version=old.version + 1)
+        self.log.add(now, "gpt_factor", old=old.gpt_factor, new=self._state.gpt_factor,
+                     source=source)
+
+    # ---------------------------------------------------------------- running
+    def step(self, now: float) -> None:
+        """Process every queued utterance, then tick the decision cycle at ``now`` [s]."""
+        with self._step_lock:
+            while True:
+                try:
+                    text, at = self._utterances.get_nowait()
+                except queue.Empty:
+                    break
+                self._utterance(text, now if at is None else at)
+            self._tick_decision(now)
+
+    def start(self) -> None:
+        """Run :meth:`step` every ``period`` in a daemon thread (for real robots)."""
+        if self._thread is not None:
+            return
+        self._running.set()
+        self._thread = threading.Thread(target=self._run, name="gptally-slow-loop", daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the background thread (waits at most ``timeout`` [s])."""
+        self._running.clear()
+        thread = self._thread
+        if thread is not None:
+            thread.join(timeout)
+        self._thread = None
+
+    def _run(self) -> None:
+        while self._running.is_set():
+            try:
+                self.step(self.clock())
+            except Exception:  # the slow loop must never die silently
+                logger.exception("slow loop step failed")
+                self.log.add(self.clock(), "fallback", rule="slow_loop_error")
+            time.sleep(self.period)
+
+    # ---------------------------------------------------------------- utterances
+    def _utterance(self, text: str, now: float) -> None:
+        routed = route_detailed(text, self.llm)
+        topic = str(routed.topic.value)
+        self.log.add(now, "utterance", text=text, topic=topic, source=routed.source,
+                     raw=routed.raw_text, latency_s=round(routed.latency_s, 6))
+        if routed.source == "fallback":
+            self.log.add(now, "fallback", rule="route", reason=routed.reason)
+        if topic == "safety":
+            self._safety(text, now)
+        elif topic == "condition":
+            self._condition(text, now)
+        elif topic in ("withdraw", "withdraw_direction"):
+            self._withdraw(text, now)
+        elif topic == "objective":
+            self._objective(text, now)
+
+    def _safety(self, text: str, now: float) -> None:
+        old = self._state
+        estimate = estimate_gpt_factor_detailed(text, self.llm, previous=old.gpt_factor)
+        self._state = replace(old, gpt_factor=estimate.gpt_factor, source=estimate.source,
+                              version=old.version + 1)
+        self.log.add(now, "gpt_factor", old=old.gpt_factor, new=estimate.gpt_factor,
+                     source=estimate.source, raw=estimate.raw_text, reason=estimate.reason,
+                     latency_s=round(estimate.latency_s, 6), clamped=estimate.clamped,
+                     guarded=estimate.guarded)
+        if estimate.source == "fallback":
+            self.log.add(now, "fallback", rule="gpt_factor", reason=estimate.reason,
+                         used=estimate.gpt_factor)
+
+    def _condition(self, text: str, now: float) -> None:
+        start = time.perf_counter()
+        self.decider.prepare(text)
+        old = self._state
+        self._state = replace(old, condition=text, version=old.version + 1)
+        detail: dict[str, object] = {}
+        if isinstance(self.decider, PolicyDecider):
+            compiled = self.decider.compile(text)
+            detail = {"understood": compiled.understood,
+                      "findings": [str(f) for f in compiled.findings]}
+        self.log.add(now, "condition", text=text, decider=self.decider.kind,
+                     latency_s=round(time.perf_counter() - start, 6), **detail)
+
+    def _withdraw(self, text: str, now: float) -> None:
+        result = interpret_withdraw_request(text, self.llm)
+        world = self._world
+        if world is None:
+            self.log.add(now, "fallback", rule="withdraw_request", reason="no scene yet")
+            return
+        scene = WithdrawalScene(robot_position=world.end_effector,
+                                obstacle_position=world.human_point,
+                                user_position=self.user_position,
+                                stack_position=world.stack or (0.3, 0.3, 0.1),
+                                parking=self._extra.parking or self.constraints.parking)
+        checked = modified_withdrawal_intent(result.intent, scene, self.constraints, world.si)
+        command = checked.command
+        for fallback in checked.fallbacks:
+            self.log.add(now, "fallback", rule=fallback.rule.value, detail=fallback.detail)
+        if isinstance(command, GoToParking):
+            extra = self._extra
+            self._extra = replace(extra, parking=command.point,
+                                  parking_version=extra.parking_version + 1)
+            self.log.add(now, "withdraw_request", parking=list(command.point),
+                         moved=command.moved, source=result.source, raw=result.raw_text)
+
+    def _objective(self, text: str, now: float) -> None:
+        result = interpret_object_query(text, self.llm)
+        world = self._world
+        if world is None or not world.blocks:
+            self.log.add(now, "fallback", rule="objective_request", reason="no blocks left")
+            return
+        scene = ObjectiveScene(objects=world.blocks, robot_position=world.end_effector,
+                               user_position=self.user_position, stack_position=world.stack)
+        checked = choose_objective_intent(result.intent, scene, self.constraints, world.si)
+        for fallback in checked.fallbacks:
+            self.log.add(now, "fallback", rule=fallback.rule.value, detail=fallback.detail)
+        if isinstance(checked.command, GoToObject):
+            extra = self._extra
+            self._extra = replace(extra, objective=checked.command.position,
+                                  objective_version=extra.objective_version + 1)
+            self.log.add(now, "objective_request", block=list(checked.command.position),
+                         source=result.source, raw=result.raw_text)
+
+    # ---------------------------------------------------------------- decisions
+    def _tick_decision(self, now: float) -> None:
+        request = self._stop_request
+        if request is None:
+            if self._cycle_stop is not None:
+                self._cycle.reset()
+                self._cycle_stop = None
+            return
+        if request.stop_id != self._cycle_stop:
+            self._cycle.reset()
+            self._cycle_stop = request.stop_id
+        context = request.context.with_time_stopped(max(0.0, now - request.since))
+        if self._state.condition != context.condition:
+            context = context.with_condition(self._state.condition)
+        event = self._cycle.tick(context, now)
+        if event is None:
+            return
+        self._seq += 1
+        outcome = event.outcome
+        record = DecisionRecord(request.stop_id, self._seq, event.decision, outcome,
+                                event.redecision, now)
+        self._decision = record
+        self.log.add(now, "decision", stop_id=request.stop_id, decision=event.decision.name,
+                     redecision=event.redecision, source=outcome.source, basis=outcome.basis,
+                     raw=outcome.raw, latency_s=round(outcome.latency_s, 6),
+                     answered=outcome.answered, reason=outcome.reason,
+                     time_stopped_s=round(context.time_stopped_s, 3))
+        if not outcome.answered:
+            self.log.add(now, "fallback", rule="decision_no_answer",
+                         used=event.decision.name, reason=outcome.reason)
+
+
+class WaitDecider(Decider):
+    """Always WAIT: the protocol of the safety-evaluation runs (Section 5.1).
+
+    In the experiments of Tables 5.2-5.4 the arm that stops waits until the Safety Index
+    lets it move again (in Layout 3 "the SI is lower than 0.2 most of the time until the
+    experiment is stopped"); the decision module was evaluated separately (Section 4.4).
+    """
+
+    kind = "wait"
+
+    def decide(self, context: DecisionContext) -> DecisionOutcome:
+        """WAIT, always."""
+        return DecisionOutcome(Decision.WAIT, "wait", "protocol")
+
+
+def default_decider(llm: LLM | None, kind: str = "policy") -> Decider:
+    """The decider named ``kind``: ``policy`` (default), ``llm``, ``context`` or ``wait``."""
+    if kind == "wait":
+        return WaitDecider()
+    if kind == "policy":
+        return PolicyDecider(llm)
+    if kind == "context":
+        return ContextRulesDecider()
+    if kind == "llm":
+        from gptally.decision import LLMDecider
+
+        if llm is None:
+            raise InvalidInputError("decider", kind, "the llm decider needs --llm SPEC")
+        return LLMDecider(llm)
+    raise InvalidInputError("decider", kind, "expected wait, policy, llm or context")

@@ -1,0 +1,626 @@
+"""GPTally: the orchestrator that runs the two loops of DESIGN.md section 2.
+
+Fast loop (:meth:`GPTally.step`, 500 Hz by default), every cycle and without waiting for
+anything:
+
+1. watchdogs: perception older than ``max_perception_age``, no trustworthy human, or a gap
+   since the previous cycle longer than ``max_cycle_gap`` (an overrun) -> stop;
+2. the task's target gives the nominal TCP velocity ``v*`` (or Alg. 5 gives the withdrawal
+   velocity);
+3. the closest arm/avatar pair (all links, one pinocchio/coal call) and the velocity of the
+   robot witness point under ``v*``;
+4. SI and DS (Alg. 2, Eq. 3.4) with the GPT_f in force, the speed scale (Eq. 3.15) and the
+   ISO/TS 15066 floor (:class:`gptally.ssm.SpeedGovernor`: the minimum of the two);
+5. the stop/decide/act cycle (Sections 3.5-3.6): DS > 0.8 stops the arm and posts a
+   decision request to the slow loop; WAIT holds (re-decided after 2 s), WITHDRAW runs
+   Alg. 5, CHANGE_OBJECTIVE switches to another real block; the arm resumes once SI is
+   back above the stop threshold plus a small hysteresis;
+6. the command to the robot, a time-series sample and the run's running metrics.
+
+The SI is evaluated with the *commanded* (unscaled) velocity, as in Alg. 2 and the
+calibration of ``docs/safety_index.md``: the arm's own slowing down does not make the
+situation look safer. The slow loop (:class:`~gptally.system.language_loop.LanguageLoop`)
+does all language work and publishes validated, immutable records; the fast loop reads them
+with one attribute access.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gptally.constraints import Constraints
+from gptally.decision import Block, Decider, DecisionContext
+from gptally.decision.decision import Decision
+from gptally.errors import InvalidInputError
+from gptally.llm.base import LLM
+from gptally.perception.avatar import PARTS
+from gptally.perception.coal_distance import CoalDistance
+from gptally.robot.protocol import Robot
+from gptally.robot.ur5e import UR5e
+from gptally.safety_index import SafetyIndexParams, safety_index_or_stop, speed_scale
+from gptally.ssm import SeparationPair, SpeedGovernor
+from gptally.system.interfaces import PerceptionSnapshot, PerceptionSource, Task
+from gptally.system.language_loop import LanguageLoop, StopRequest, WorldView
+from gptally.system.records import LIMITED_BY, MODES, EventLog, LanguageState, TimeSeries
+from gptally.withdrawal import VirtualForceWithdrawal
+
+__all__ = ["GPTally", "RunMetrics", "SystemConfig"]
+
+logger = logging.getLogger("gptally.system")
+
+_TASK, _STOPPED, _WITHDRAWING, _WATCHDOG, _DONE = range(5)
+_LIMIT = {name: i for i, name in enumerate(LIMITED_BY)}
+_ZERO3: Final = np.zeros(3)
+#: Capsules rigidly attached to the flange (wrist_3, gripper): with the orientation held,
+#: their points move with the TCP velocity.
+_FLANGE_CAPSULES: Final = frozenset({5, 6})
+
+
+@dataclass(frozen=True)
+class SystemConfig:
+    """Constants of the orchestrator.
+
+    Attributes:
+        rate: fast-loop rate [Hz] (500, the UR5e RTDE rate).
+        max_perception_age: perception older than this stops the arm [s] (0.2 s, six
+            frames of a 30 Hz camera, as the tracker's staleness limit).
+        max_cycle_gap: a gap between two cycles longer than this is an overrun and stops
+            the arm [s] (five periods at 500 Hz).
+        resume_margin: after a stop the arm resumes when SI exceeds the stop threshold by
+            this much [-]; without it the arm creeps at the threshold and stops again every
+            few cycles.
+        position_gain: the nominal speed falls as ``gain * distance`` over the last
+            ``speed / gain`` metres before a target [1/s].
+        record_period: time-series sampling period [s].
+        series_capacity: time-series rows kept (ring buffer) [-].
+        world_period: how often the scene is posted to the slow loop [s].
+        stop_refresh: how often the decision request is refreshed while stopped [s].
+        withdraw_max_s: longest withdrawal before the task resumes anyway [s].
+    """
+
+    rate: float = 500.0
+    max_perception_age: float = 0.2
+    max_cycle_gap: float = 0.01
+    resume_margin: float = 0.05
+    position_gain: float = 5.0
+    record_period: float = 0.02
+    series_capacity: int = 200_000
+    world_period: float = 0.1
+    stop_refresh: float = 0.5
+    withdraw_max_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        for name in ("rate", "max_perception_age", "max_cycle_gap", "position_gain",
+                     "record_period", "world_period", "stop_refresh", "withdraw_max_s"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise InvalidInputError(name, value, "must be a finite number > 0")
+        if not 0.0 <= self.resume_margin < 0.5:
+            raise InvalidInputError("resume_margin", self.resume_margin, "must lie in [0, 0.5)")
+        if self.series_capacity < 1:
+            raise InvalidInputError("series_capacity", self.series_capacity, "must be >= 1")
+
+    @property
+    def period(self) -> float:
+        """Fast-loop period [s]."""
+        return 1.0 / self.rate
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    """Running metrics of the fast loop (Tables 5.2-5.4), over every cycle.
+
+    Attributes:
+        cycles: fast-loop cycles run.
+        duration_s: time covered [s].
+        avg_speed: mean commanded TCP speed, stops included [m/s].
+        avg_distance: mean distance arm surface to closest human part [m].
+        min_distance: smallest such distance [m].
+        mean_si: mean Safety Index ("robot awareness") [-].
+        stops: stops (DS > 0.8).
+        decisions: decisions made (re-decisions included).
+        withdrawals: withdrawals started (h2).
+        objective_changes: changes of objective (h3).
+        watchdog_trips: watchdog stops.
+        floor_limited_s: time during which the SSM floor set the speed [s].
+    """
+
+    cycles: int
+    duration_s: float
+    avg_speed: float
+    avg_distance: float
+    min_distance: float
+    mean_si: float
+    stops: int
+    decisions: int
+    withdrawals: int
+    objective_changes: int
+    watchdog_trips: int
+    floor_limited_s: float
+
+
+class GPTally:
+    """The whole system around one arm, one person and one task.
+
+    Args:
+        robot: the arm (:class:`gptally.robot.Robot`); commanded with Cartesian velocities
+            (joint velocities during a withdrawal).
+        perception: the latest avatar of the person (:class:`PerceptionSource`).
+        task: what the arm is doing (:class:`Task`).
+        model: the arm's kinematic model (default: ``robot.model`` if it has one, else
+            ``UR5e()``).
+        llm: the language model, or None for the offline interpreter.
+        decider: the decider at stops (default: :class:`gptally.decision.PolicyDecider`).
+        language: a ready slow loop (overrides ``llm`` and ``decider``).
+        governor: the SI/floor combination (default: floor on).
+        si_params: Safety Index constants.
+        constraints: Eq. 3.12-3.15 checks and the parking position.
+        config: the orchestrator's constants.
+        gpt_factor: initial GPT_f [0, 2] (default 1.0, the thesis's baseline).
+        condition: initial user condition for the decision module.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        perception: PerceptionSource,
+        task: Task,
+        *,
+        model: UR5e | None = None,
+        llm: LLM | None = None,
+        decider: Decider | None = None,
+        language: LanguageLoop | None = None,
+        governor: SpeedGovernor | None = None,
+        si_params: SafetyIndexParams | None = None,
+        constraints: Constraints | None = None,
+        config: SystemConfig | None = None,
+        gpt_factor: float = 1.0,
+        condition: str = "",
+    ) -> None:
+        self.robot = robot
+        self.perception = perception
+        self.task = task
+        found = getattr(robot, "model", None)
+        self.model: UR5e = model if model is not None else (
+            found if isinstance(found, UR5e) else UR5e()
+        )
+        self.config = config if config is not None else SystemConfig()
+        self.si_params = si_params if si_params is not None else SafetyIndexParams()
+        self.governor = governor if governor is not None else SpeedGovernor()
+        self.constraints = constraints if constraints is not None else Constraints()
+        self.log = language.log if language is not None else EventLog()
+        self.language = language if language is not None else LanguageLoop(
+            llm, decider=decider, log=self.log, constraints=self.constraints,
+            initial=LanguageState(gpt_factor=float(gpt_factor), condition=condition,
+                                  source="fixed"),
+        )
+        self.series = TimeSeries(self.config.series_capacity)
+        self._engine = CoalDistance(self.model)
+        self._withdrawal = VirtualForceWithdrawal(self.model, parking=self.constraints.parking)
+        self._stop_si = self.si_params.stop_si
+        self._resume_si = self._stop_si + self.config.resume_margin
+        self._period = self.config.period
+        self._started = False
+        # state of the fast loop
+        self._mode = _TASK
+        self._snap: PerceptionSnapshot | None = None
+        self._last_now: float | None = None
+        self._stop_id = 0
+        self._stop_since = 0.0
+        self._stop_posted = -math.inf
+        self._handled_seq = 0
+        self._withdraw_since = 0.0
+        self._parking_version = 0
+        self._objective_version = 0
+        self._next_record = -math.inf
+        self._next_world = -math.inf
+        self._watchdog_reason = ""
+        self._last_gpt = -1.0
+        # running metrics
+        self._n = 0
+        self._t0: float | None = None
+        self._t_last = 0.0
+        self._sum_speed = 0.0
+        self._sum_distance = 0.0
+        self._sum_si = 0.0
+        self._min_distance = math.inf
+        self._stops = 0
+        self._decisions = 0
+        self._withdrawals = 0
+        self._changes = 0
+        self._trips = 0
+        self._floor_cycles = 0
+        # last cycle's values (for callers and tests)
+        self.last_si = 1.0
+        self.last_scale = 0.0
+        self.last_distance = math.inf
+        self.last_limited_by = "none"
+        self.last_human_part = ""
+        self.last_ee_speed = 0.0
+
+    # ------------------------------------------------------------------ public
+    @property
+    def mode(self) -> str:
+        """``"task"``, ``"stopped"``, ``"withdrawing"``, ``"watchdog"`` or ``"done"``."""
+        return MODES[self._mode]
+
+    @property
+    def gpt_factor(self) -> float:
+        """GPT_f in force."""
+        return self.language.state.gpt_factor
+
+    def say(self, text: str, at: float | None = None) -> None:
+        """Hand an utterance to the slow loop (returns at once)."""
+        self.language.say(text, at)
+
+    def start(self, now: float = 0.0) -> None:
+        """Start the controller: the floor's warning when disabled, the first log entry."""
+        if self._started:
+            return
+        self._started = True
+        self.governor.start()
+        self.log.add(now, "start", gpt_factor=self.gpt_factor,
+                     floor_enabled=self.governor.floor_enabled,
+                     rate=self.config.rate)
+
+    def metrics(self) -> RunMetrics:
+        """The running metrics so far."""
+        n = max(self._n, 1)
+        duration = 0.0 if self._t0 is None else self._t_last - self._t0 + self._period
+        return RunMetrics(
+            cycles=self._n,
+            duration_s=duration,
+            avg_speed=self._sum_speed / n,
+            avg_distance=self._sum_distance / n,
+            min_distance=self._min_distance,
+            mean_si=self._sum_si / n,
+            stops=self._stops,
+            decisions=self._decisions,
+            withdrawals=self._withdrawals,
+            objective_changes=self._changes,
+            watchdog_trips=self._trips,
+            floor_limited_s=self._floor_cycles * self._period,
+        )
+
+    # ------------------------------------------------------------------ fast loop
+    def step(self, now: float) -> float:
+        """One fast-loop cycle at ``now`` [s] (the loop's clock); returns the applied scale.
+
+        Never raises for bad data: an invalid state stops the arm.
+        """
+        if not self._started:
+            self.start(now)
+        cfg = self.config
+        robot = self.robot
+        lang = self.language.state
+        g = lang.gpt_factor
+        if g != self._last_gpt:
+            self._last_gpt = g
+        last = self._last_now
+        self._last_now = now
+        if self._t0 is None:
+            self._t0 = now
+        self._t_last = now
+        snap = self.perception.snapshot()
+        reason = ""
+        if last is not None and now - last > cfg.max_cycle_gap:
+            reason = "overrun"
+        elif snap is None or snap.avatar is None:
+            reason = "no_human"
+        elif now - snap.stamp > cfg.max_perception_age:
+            reason = "stale_perception"
+        if reason:
+            return self._trip(now, reason, g)
+        assert snap is not None and snap.avatar is not None
+        if self._mode == _WATCHDOG:
+            self.log.add(now, "watchdog_clear", reason=self._watchdog_reason)
+            self._mode = _TASK
+            self._watchdog_reason = ""
+        if self.task.done:
+            if self._mode != _DONE:
+                self._mode = _DONE
+                self.log.add(now, "task", event="done")
+            robot.stop()
+            self._account(now, 1.0, 0.0, self.last_distance, 0.0, 0.0, g, -1, 0)
+            return 0.0
+        if snap is not self._snap:
+            self._engine.set_avatar(snap.avatar)
+            self._snap = snap
+
+        model = self.model
+        q = robot.joint_state().q
+        ee = model.tcp_position(q)
+        self._apply_objective_request(now, ee)
+
+        withdrawing = self._mode == _WITHDRAWING
+        qdot: NDArray[np.float64] | None = None
+        cmd = self.task.command(ee, now)
+        pair = self._engine.closest(q)
+        if withdrawing:
+            wstep = self._withdrawal.step(q, pair.human_point, self._period,
+                                          robot_point=pair.robot_point)
+            if wstep.finished or now - self._withdraw_since > cfg.withdraw_max_s:
+                why = wstep.reason.value if wstep.reason is not None else "time_limit"
+                self.log.add(now, "act", action="withdraw_done", reason=why,
+                             stop_id=self._stop_id)
+                self._withdrawal.reset()
+                self._mode = _TASK
+                withdrawing = False
+            else:
+                qdot = wstep.qdot
+                v_nom = wstep.velocity
+        if not withdrawing:
+            v_nom = self._nominal_velocity(cmd.target, cmd.speed, ee)
+        # velocity of the robot witness point under the commanded (unscaled) motion
+        if pair.robot_capsule in _FLANGE_CAPSULES:
+            v_r = v_nom
+        else:
+            dq = qdot if qdot is not None else self._joint_velocity(q, v_nom)
+            v_r = model.point_jacobian(q, pair.robot_capsule, pair.robot_point) @ dq
+        v_h = pair.human_velocity
+        si = safety_index_or_stop(pair.human_point, pair.robot_point,
+                                  _ZERO3 if v_h is None else v_h, v_r,
+                                  gpt_factor=g, params=self.si_params)
+        n = pair.normal
+        toward = float(v_r @ n)
+        human_toward = None if v_h is None else -float(v_h @ n)
+        separation = (SeparationPair(pair.distance, toward, human_toward),)
+        if withdrawing:
+            # Alg. 5 line 7: the withdrawal moves away; only the hard floor may restrict it
+            decision = self.governor.decide(1.0, separation)
+        else:
+            decision = self.governor.decide(float(speed_scale(si, params=self.si_params)),
+                                            separation)
+        scale = decision.scale
+        limited = decision.limited_by
+
+        if self._mode == _TASK and si < self._stop_si:
+            self._enter_stop(now, cmd.action, cmd.objective, ee, pair.human_point, lang)
+        if self._mode == _STOPPED:
+            if si >= self._resume_si:
+                self._resume(now)
+            else:
+                scale = 0.0
+                limited = "stop"
+                self._while_stopped(now, cmd.action, cmd.objective, ee, pair.human_point,
+                                    lang, q)
+                if self._mode == _WITHDRAWING:
+                    scale = 0.0  # starts next cycle
+
+        if self._mode == _WITHDRAWING and qdot is not None:
+            robot.command_joint_velocity(qdot, scale)
+            ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
+        else:
+            robot.command_cartesian_velocity(v_nom, scale)
+            ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
+
+        if now >= self._next_world:
+            self._next_world = now + cfg.world_period
+            blocks = tuple(b.position for b in self.task.remaining_blocks())
+            self.language.post_world(WorldView(now, _point(ee), _point(pair.human_point),
+                                               si, blocks))
+        self.last_si = si
+        self.last_scale = scale
+        self.last_distance = pair.distance
+        self.last_limited_by = limited
+        self.last_human_part = pair.human_part
+        self.last_ee_speed = ee_speed
+        self._account(now, si, 1.0 - si, pair.distance, ee_speed, scale, g,
+                      pair.human_part_index, _LIMIT[limited])
+        return scale
+
+    def _account(self, now: float, si: float, ds: float, distance: float, ee_speed: float,
+                 scale: float, g: float, part: int, limited: int) -> None:
+        self._n += 1
+        self._sum_speed += ee_speed
+        if math.isfinite(distance):
+            self._sum_distance += distance
+            if distance < self._min_distance:
+                self._min_distance = distance
+        self._sum_si += si
+        if limited == 2:
+            self._floor_cycles += 1
+        if now >= self._next_record:
+            self._next_record = now + self.config.record_period - 1e-9
+            self.series.append(now, si, ds, distance, ee_speed, scale, g, part, limited,
+                               self._mode)
+
+    def _trip(self, now: float, reason: str, g: float) -> float:
+        self.robot.stop()
+        if self._mode != _WATCHDOG or reason != self._watchdog_reason:
+            self._trips += 1
+            self.log.add(now, "watchdog", reason=reason, mode=MODES[self._mode])
+            if self._mode == _STOPPED:
+                self.language.post_stop(None)
+            if self._mode == _WITHDRAWING:
+                self._withdrawal.reset()
+            self._mode = _WATCHDOG
+            self._watchdog_reason = reason
+        self.last_scale = 0.0
+        self.last_limited_by = "watchdog"
+        self.last_ee_speed = 0.0
+        self._account(now, 0.0, 1.0, self.last_distance, 0.0, 0.0, g, -1, _LIMIT["watchdog"])
+        return 0.0
+
+    def _nominal_velocity(self, target: NDArray[np.float64] | None, speed: float,
+                          ee: NDArray[np.float64]) -> NDArray[np.float64]:
+        if target is None or speed <= 0.0:
+            return _ZERO3
+        error = target - ee
+        distance = math.sqrt(float(error @ error))
+        if distance < 1e-6:
+            return _ZERO3
+        v = min(speed, self.config.position_gain * distance)
+        out: NDArray[np.float64] = error * (v / distance)
+        return out
+
+    def _joint_velocity(self, q: NDArray[np.float64],
+                        v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Damped least-squares joint velocity for the TCP linear velocity ``v``."""
+        jac = self.model.tcp_jacobian(q)[:3]
+        gram = jac @ jac.T
+        gram[np.diag_indices(3)] += 1e-4
+        out: NDArray[np.float64] = jac.T @ np.linalg.solve(gram, v)
+        return out
+
+    # ------------------------------------------------------------------ stop/decide/act
+    def _context(self, action: Any, objective: tuple[float, float, float],
+                 ee: NDArray[np.float64], human: NDArray[np.float64],
+                 lang: LanguageState, now: float) -> DecisionContext:
+        return DecisionContext(action=action, objective=objective, end_effector=_point(ee),
+                               closest_human=_point(human),
+                               blocks=self.task.remaining_blocks(),
+                               time_stopped_s=max(0.0, now - self._stop_since),
+                               condition=lang.condition)
+
+    def _enter_stop(self, now: float, action: Any, objective: tuple[float, float, float],
+                    ee: NDArray[np.float64], human: NDArray[np.float64],
+                    lang: LanguageState) -> None:
+        self._mode = _STOPPED
+        self._stop_id += 1
+        self._stops += 1
+        self._stop_since = now
+        self._stop_posted = now
+        self.log.add(now, "stop", stop_id=self._stop_id, gpt_factor=lang.gpt_factor,
+                     distance=round(self.last_distance, 4), human_part=self.last_human_part,
+                     action=str(action.value))
+        context = self._context(action, objective, ee, human, lang, now)
+        self.language.post_stop(StopRequest(self._stop_id, now, context))
+
+    def _resume(self, now: float) -> None:
+        self._mode = _TASK
+        self.language.post_stop(None)
+        self.log.add(now, "resume", stop_id=self._stop_id,
+                     stopped_s=round(now - self._stop_since, 4))
+
+    def _while_stopped(self, now: float, action: Any, objective: tuple[float, float, float],
+                       ee: NDArray[np.float64], human: NDArray[np.float64],
+                       lang: LanguageState, q: NDArray[np.float64]) -> None:
+        if now - self._stop_posted >= self.config.stop_refresh:
+            self._stop_posted = now
+            context = self._context(action, objective, ee, human, lang, now)
+            self.language.post_stop(StopRequest(self._stop_id, self._stop_since, context))
+        record = self.language.decision
+        if record is None or record.seq == self._handled_seq:
+            return
+        self._handled_seq = record.seq
+        self._decisions += 1
+        if record.stop_id != self._stop_id:
+            return  # an answer to an earlier stop
+        decision = record.decision
+        if decision is Decision.WAIT:
+            self.log.add(now, "act", action="wait", stop_id=self._stop_id)
+        elif decision is Decision.WITHDRAW:
+            parking, version = self.language.parking
+            if parking is not None and version != self._parking_version:
+                self._parking_version = version
+                self._withdrawal.set_parking(parking)
+            self._withdrawal.reset()
+            self._withdrawal.engage(q)
+            self._withdraw_since = now
+            self._withdrawals += 1
+            self._mode = _WITHDRAWING
+            self.language.post_stop(None)
+            self.log.add(now, "act", action="withdraw", stop_id=self._stop_id,
+                         parking=list(self._withdrawal.parking))
+        elif decision is Decision.CHANGE_OBJECTIVE:
+            blocks = self.task.remaining_blocks()
+            if not blocks:
+                self.log.add(now, "fallback", rule="change_objective",
+                             reason="no other block left; waiting", stop_id=self._stop_id)
+                return
+            best = min(blocks, key=lambda b: math.dist(b.position, _point(ee)))
+            if self.task.change_objective(best):
+                self._changes += 1
+                self._mode = _TASK
+                self.language.post_stop(None)
+                self.log.add(now, "act", action="change_objective", block=best.name,
+                             position=list(best.position), stop_id=self._stop_id)
+            else:
+                self.log.add(now, "fallback", rule="change_objective",
+                             reason="the task refused the block", stop_id=self._stop_id)
+
+    def _apply_objective_request(self, now: float, ee: NDArray[np.float64]) -> None:
+        position, version = self.language.objective_request
+        if position is None or version == self._objective_version:
+            return
+        self._objective_version = version
+        for block in self.task.remaining_blocks():
+            if math.dist(block.position, position) < 1e-6:
+                accepted = self.task.change_objective(block)
+                self.log.add(now, "act", action="objective_request", block=block.name,
+                             accepted=accepted)
+                return
+        self.log.add(now, "fallback", rule="objective_request",
+                     reason="the block is no longer on the table")
+
+    # ------------------------------------------------------------------ real time
+    def run_realtime(
+        self,
+        duration: float,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
+        overrun_budget: float | None = None,
+    ) -> RunMetrics:
+        """Run the fast loop against the wall clock with the slow loop in its thread.
+
+        A cycle whose compute time exceeds ``overrun_budget`` (default: the period) stops
+        the arm for that cycle and is logged; the gap watchdog catches a stalled loop.
+
+        Args:
+            duration: how long to run [s].
+            clock: monotonic clock [s].
+            sleep: sleep function [s].
+            overrun_budget: per-cycle compute budget [s].
+        """
+        budget = self._period if overrun_budget is None else float(overrun_budget)
+        self.language.clock = clock
+        self.language.start()
+        try:
+            start = clock()
+            next_time = start
+            while True:
+                now = clock()
+                if now - start >= duration:
+                    break
+                self.step(now)
+                spent = clock() - now
+                if spent > budget:
+                    self.robot.stop()
+                    self._trips += 1
+                    self.log.add(now, "watchdog", reason="cycle_overrun",
+                                 spent_s=round(spent, 6))
+                next_time += self._period
+                delay = next_time - clock()
+                if delay > 0:
+                    sleep(delay)
+                else:
+                    next_time = clock()
+        finally:
+            self.language.stop()
+            self.robot.stop()
+        return self.metrics()
+
+
+def _point(value: NDArray[np.float64]) -> tuple[float, float, float]:
+    x, y, z = value.tolist()
+    return (x, y, z)
+
+
+def part_name(index: int) -> str:
+    """Name of an avatar part index (time-series column), "" for -1."""
+    return PARTS[index] if 0 <= index < len(PARTS) else ""
+
+
+def block_names(blocks: tuple[Block, ...]) -> list[str]:
+    """Names of blocks (for logs)."""
+    return [b.name for b in blocks]
