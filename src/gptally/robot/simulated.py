@@ -110,6 +110,9 @@ class SimulatedArm:
         self._lower_list = self._lower.tolist()
         self._upper_list = self._upper.tolist()
         self._twist = np.zeros(6)
+        # the UR5e's unchecked combined call when available (q is validated here)
+        fast = getattr(self.model, "_tcp_pose_and_jacobian", None)
+        self._tcp_state = fast if fast is not None else self._tcp_state_checked
         self._inner_low = (self._lower + self._vmax * self.dt).tolist()
         self._inner_high = (self._upper - self._vmax * self.dt).tolist()
         self._q = np.zeros(6)
@@ -196,7 +199,7 @@ class SimulatedArm:
         The velocity is ``J(q_k) dq_k`` of the last step ``k``: the one the speed caps
         were enforced on (``J`` at the new configuration differs to second order).
         """
-        pose = self.model.tcp_pose(self._q)
+        pose = self._tcp_state(self._q)[0]
         return EndEffectorState(
             position=pose[:3, 3].copy(),
             rotation=pose[:3, :3].copy(),
@@ -265,11 +268,7 @@ class SimulatedArm:
             The joint state after the step.
         """
         period = self.dt if dt is None else self._positive("dt", dt)
-        dq = self._velocity_command(period)
-        if self._mode == "idle" or self._scale <= 0.0:
-            self._tcp_velocity = np.zeros(3)
-        else:
-            self._tcp_velocity = self.model.tcp_jacobian(self._q)[:3] @ dq
+        dq = self._velocity_command(period)  # also sets self._tcp_velocity
         q = self._q + dq * period
         np.minimum(q, self._upper, out=q)  # only rounding can reach the limits here
         np.maximum(q, self._lower, out=q)
@@ -283,17 +282,19 @@ class SimulatedArm:
         # per-call overhead would dominate on 3- and 6-vectors.
         mode, scale = self._mode, self._scale
         if mode == "idle" or scale <= 0.0:
+            self._tcp_velocity = np.zeros(3)
             return np.zeros(6)
+        q = self._q
+        pose, jac = self._tcp_state(q)
         if mode == "joint":
             dq = self._joint_velocity * scale
             ratio = max(abs(v) / m for v, m in zip(dq.tolist(), self._vmax_list, strict=True))
             if ratio > 1.0:
                 dq /= ratio  # keep the direction
-            return self._clip_to_limits(dq, dt)
+            dq = self._clip_to_limits(dq, dt)
+            self._tcp_velocity = jac[:3] @ dq
+            return dq
 
-        q = self._q
-        pose = self.model.tcp_pose(q)
-        jac = self.model.tcp_jacobian(q)
         if mode == "target":
             error = self._target - pose[:3, 3]
             distance = math.sqrt(float(error @ error))
@@ -321,8 +322,16 @@ class SimulatedArm:
         v = jac[:3] @ dq
         tcp_speed = math.sqrt(float(v @ v))
         if tcp_speed > cap:
-            dq *= cap / tcp_speed  # the TCP never outruns speed * scale
+            ratio = cap / tcp_speed
+            dq *= ratio  # the TCP never outruns speed * scale
+            v *= ratio
+        self._tcp_velocity = v
         return dq
+
+    def _tcp_state_checked(
+        self, q: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.model.tcp_pose(q), self.model.tcp_jacobian(q)
 
     def _clip_to_limits(self, dq: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
         """Clip to the speed limits and to the position range reachable in ``dt``."""

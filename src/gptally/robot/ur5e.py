@@ -454,6 +454,22 @@ class UR5e:
         rows *= self._column_mask[links]
         return rows
 
+    def _tcp_pose_and_jacobian(
+        self, q: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """:meth:`tcp_pose` and :meth:`tcp_jacobian` in one call, without the argument
+        checks: ``q`` must be a finite float array of shape (6,) (internal)."""
+        key = q.tobytes()
+        if key != self._q_key:
+            pin.computeJointJacobians(self.model, self._data, q)
+            self._q_key = key
+            self._placements_valid = False
+        pose: NDArray[np.float64] = (self._data.oMi[6] * self._tcp_se3).homogeneous
+        jac: NDArray[np.float64] = pin.getFrameJacobian(
+            self.model, self._data, self._tcp, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+        return pose, jac
+
     def _world_jacobian(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         """pinocchio's WORLD joint Jacobian at ``q`` (each joint's twist at the base
         origin, linear rows first), the internal buffer: read it, do not keep it.
