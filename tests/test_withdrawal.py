@@ -403,3 +403,23 @@ def test_any_step_respects_the_limits(
             np.testing.assert_array_equal(step.q, q_arr)
             break
         q_arr = step.q
+
+
+@pytest.mark.parametrize(
+    ("words", "expected"),
+    [
+        ("Move toward the left side of the stack!", (0.3, 0.2, 0.4)),  # Prompt 4's example
+        ("Withdraw on my left", (0.3, -0.1, 0.4)),
+        ("go higher and to my right", (0.3, 0.1, 0.5)),
+        ("move 20 cm to the left", (0.3, -0.2, 0.4)),
+    ],
+)
+def test_user_words_through_the_offline_interpreter(
+    words: str, expected: tuple[float, float, float]
+) -> None:
+    from gptally.offline import OfflineInterpreter
+
+    request = OfflineInterpreter().withdraw_request(words)
+    checked = modified_withdrawal_intent(request, SCENE, C, 1.0)
+    assert isinstance(checked.command, GoToParking) and checked.command.moved
+    assert checked.command.point == pytest.approx(expected)
