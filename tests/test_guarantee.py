@@ -239,8 +239,9 @@ def test_full_llm_withdrawal_is_always_admissible(
 ) -> None:
     near = data.draw(st.booleans(), label="near")  # half the answers near the arm
     answer = data.draw(_near(robot) if near else answers, label="answer")
-    constraints = Constraints(phi_lim=phi_lim)
-    scene = WithdrawalScene(robot_position=robot, obstacle_position=obstacle)
+    user = data.draw(st.sampled_from([(0.7, 0.0, 0.1), (0.6, -0.3, 0.1), (0.35, 0.1, 0.1)]))
+    constraints = Constraints(phi_lim=phi_lim).with_user(user)  # the person moves
+    scene = WithdrawalScene(robot_position=robot, obstacle_position=obstacle, user_position=user)
     llm = ScriptedLLM([answer])  # type: ignore[list-item]
     checked = full_llm_withdrawal(llm, request, scene, constraints, si)
     event(type(checked.command).__name__)
