@@ -234,6 +234,9 @@ def test_more_barriers_than_rows_keeps_the_closest() -> None:
     result = flt.filter(q, down, pairs)
     assert result.found and result.dropped == 2
     _check_constraints(q, result, [pairs[1]], flt)
+    # a NaN among the dropped pairs still stops the arm
+    bad = [*pairs, Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), math.nan)]
+    assert flt.filter(q, down, bad).status == "invalid_input"
 
 
 def test_warm_start_does_not_change_answers() -> None:

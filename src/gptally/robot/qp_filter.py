@@ -10,7 +10,7 @@ reference that keeps the arm within its limits and slows its approach to the per
     \\quad \\text{s.t.} \\quad
     \\max(-\\dot q_{max}, \\tfrac{q_{min} - q}{\\Delta t}) \\le \\dot q \\le
     \\min(\\dot q_{max}, \\tfrac{q_{max} - q}{\\Delta t}),
-    \\qquad n_i^T J_{p_i}(q) \\, \\dot q \\ge -\\gamma \\, (d_i - d_{min}).
+    \\qquad n_i^T J_{p_i}(q) \\, \\dot q \\ge -\\gamma \\, (d_i - d_{min}) + n_i^T v_{h,i}.
 
 The barrier row is the first-order condition ``d_dot >= -gamma (d - d_min)`` for one
 arm/person pair (:class:`Barrier`): ``d`` is the distance between the two witness points,
@@ -40,7 +40,6 @@ from collections.abc import Sequence
 from typing import Any, Final, NamedTuple, Protocol
 
 import numpy as np
-import scipy.sparse as sparse
 from numpy.typing import ArrayLike, NDArray
 
 from gptally._checks import finite_scalar
@@ -226,6 +225,9 @@ class SafetyFilter:
     Raises:
         InvalidInputError: a bad argument or an unknown solver name.
         QPBackendNotInstalledError: a known qpsolvers backend that is not installed.
+
+    A filter owns its solver workspace (and warm start): use one per control loop and
+    thread.
     """
 
     def __init__(
@@ -282,9 +284,6 @@ class SafetyFilter:
         self._last_joint: tuple[int, ...] = tuple(getattr(self.model, "link_joints", ()))
         if self._world_jacobian is not None and len(self._last_joint) != len(self._link_names):
             self._world_jacobian = None
-        self._neg_vmax = -self._vmax
-        self._upper_dt = self._upper / self.dt
-        self._lower_dt = self._lower / self.dt
         self._inf = 1e30
         self._l = np.full(n + max_barriers, -self._inf)
         self._u = np.full(n + max_barriers, self._inf)
@@ -308,6 +307,7 @@ class SafetyFilter:
         self, eps: float, max_iter: int, check_every: int, polish: bool, fast_path: bool
     ) -> None:
         import osqp
+        import scipy.sparse as sparse  # a dependency of qpsolvers
 
         n, k = self._n, self.max_barriers
         # A = [I; B] with B dense (k x n): column j holds row j, then rows n..n+k-1.
@@ -433,7 +433,14 @@ class SafetyFilter:
         dropped = 0
         if count > self.max_barriers:
             dropped = count - self.max_barriers
-            barriers = sorted(barriers, key=lambda b: float(b.distance))[: self.max_barriers]
+            try:
+                every = [float(b.distance) for b in barriers]
+            except (TypeError, ValueError, AttributeError) as error:
+                return self._stop(start, "invalid_input", f"malformed barrier: {error}", dropped)
+            if not math.isfinite(sum(every)):  # a dropped pair must not hide a bad one
+                return self._stop(start, "invalid_input", "a barrier distance is NaN or inf")
+            order = sorted(range(count), key=every.__getitem__)[: self.max_barriers]
+            barriers = [barriers[i] for i in order]
             count = self.max_barriers
         links: list[int] = []
         bounds: list[float] = []
