@@ -52,6 +52,7 @@ one kinematics pass. It is therefore not thread-safe: use one instance per threa
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Sequence
 from typing import Final
 
@@ -380,9 +381,33 @@ class UR5e:
         Returns:
             Shape ``(3, 6)``: ``v_point = J @ dq`` [m/s] in base coordinates.
         """
-        jac: NDArray[np.float64] = self.point_jacobians(
-            q, (link_index,), np.asarray(point, dtype=np.float64)[None]
-        )[0]
+        try:
+            link = operator.index(link_index)
+        except TypeError as error:
+            raise InvalidInputError("link_index", link_index, "expected an integer") from error
+        if not 0 <= link < len(LINK_NAMES):
+            raise InvalidInputError(
+                "link_index", link_index, f"expected an index in [0, {len(LINK_NAMES) - 1}]"
+            )
+        p = np.asarray(point, dtype=np.float64)
+        if p.shape != (3,):
+            raise InvalidInputError("point", point, f"expected shape (3,), got {p.shape}")
+        px, py, pz = p.tolist()
+        if not math.isfinite(px + py + pz):
+            raise InvalidInputError("point", point, "contains NaN or infinite values")
+        self._update(q)
+        # [I, -[p]x] J: the velocity of the point is v + w x p
+        lift = np.array(
+            [
+                [1.0, 0.0, 0.0, 0.0, pz, -py],
+                [0.0, 1.0, 0.0, -pz, 0.0, px],
+                [0.0, 0.0, 1.0, py, -px, 0.0],
+            ]
+        )
+        jac: NDArray[np.float64] = lift @ self._data.J
+        joint = self.link_joints[link]
+        if joint < 5:
+            jac[:, joint + 1 :] = 0.0
         return jac
 
     def point_jacobians(
