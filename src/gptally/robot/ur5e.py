@@ -140,6 +140,18 @@ def _dh_placement(i: int) -> pin.SE3:
     return pin.SE3(rotation, np.array([DH_A[i], 0.0, DH_D[i]]))
 
 
+def _on_axis(column: list[float], anchor: tuple[float, float, float]) -> tuple[float, float, float]:
+    """The point of a joint axis in the plane through ``anchor`` normal to the axis.
+
+    ``column`` is the joint's world-frame Jacobian column ``[v, z]`` with ``v = o x z``
+    for any point ``o`` of the axis; ``z x v`` is the axis point closest to the origin.
+    """
+    vx, vy, vz, zx, zy, zz = column
+    fx, fy, fz = zy * vz - zz * vy, zz * vx - zx * vz, zx * vy - zy * vx
+    s = (anchor[0] - fx) * zx + (anchor[1] - fy) * zy + (anchor[2] - fz) * zz
+    return (fx + s * zx, fy + s * zy, fz + s * zz)
+
+
 class JointVelocityLimitError(JointLimitError):
     """A joint speed above the joint's velocity limit; ``joint`` names the joint.
 
@@ -208,28 +220,6 @@ class UR5e:
         self.home: Final[NDArray[np.float64]] = np.array(HOME)
         self.home.setflags(write=False)
 
-        # Capsule end points in their joint frames. Each joint carries at most three
-        # distinct points (joint 6: flange origin, flange, TCP), stored homogeneous and
-        # padded as (6, 4, 3) so that one batched matmul maps them all to the base frame.
-        d1, _, _, d4, d5, d6 = DH_D
-        a2, a3 = DH_A[1], DH_A[2]
-        local = np.zeros((6, 4, 3))
-        local[:, 3, :] = 1.0
-        points = (
-            ((0.0, 0.0, 0.0), (0.0, 0.0, d1)),
-            ((0.0, 0.0, _UPPER_ARM_OFFSET), (a2, 0.0, _UPPER_ARM_OFFSET)),
-            ((0.0, 0.0, _FOREARM_OFFSET), (a3, 0.0, _FOREARM_OFFSET)),
-            ((0.0, 0.0, _FOREARM_OFFSET), (0.0, 0.0, d4)),
-            ((0.0, 0.0, 0.0), (0.0, 0.0, d5)),
-            ((0.0, 0.0, 0.0), (0.0, 0.0, d6), (0.0, 0.0, d6 + offset)),
-        )
-        for joint, joint_points in enumerate(points):
-            for slot, point in enumerate(joint_points):
-                local[joint, :3, slot] = point
-        self._local_points = local
-        # rows of the (6 * 3, 3) world point table holding each capsule's ends
-        self._end_a = np.array([0, 3, 6, 9, 12, 15, 16])
-        self._end_b = np.array([1, 4, 7, 10, 13, 16, 17])
         self._link_joint_index = np.asarray(self.link_joints)
         self._radius = np.asarray(self.link_radii)
         # column mask: joint j moves link k iff j <= link_joints[k]
@@ -530,16 +520,45 @@ class UR5e:
         ``link_radii`` (see the module docstring).
         """
         self._update(q)
-        frames = self._joint_frames()
-        # (6, 3, 4) @ (6, 4, 3) -> (6, 3, 3): column s = point s of joint i, base frame
-        world = np.matmul(frames[:, :3, :], self._local_points)
-        table = world.transpose(0, 2, 1).reshape(18, 3)
-        return Capsules(
-            a=table[self._end_a],
-            b=table[self._end_b],
-            radius=self._radius.copy(),
-            names=LINK_NAMES,
+        # All end points lie on joint axes, so they follow from the world-frame joint
+        # Jacobian alone (one read from pinocchio instead of six frames): column k holds
+        # the axis z_k and v_k = o_k x z_k for a point o_k on it. The shoulder-lift,
+        # elbow and wrist-1 axes are parallel and each link between them is normal to
+        # them (a_2, a_3 of the DH table), which fixes o_2 and o_3 on their lines; the
+        # wrist origins follow by d_4, d_5, d_6 along the axes.
+        cols = self._data.J.T.tolist()  # six rows [vx, vy, vz, zx, zy, zz]
+        d1, d4, d5, d6 = DH_D[0], DH_D[3], DH_D[4], DH_D[5]
+        ua, fa, grip = _UPPER_ARM_OFFSET, _FOREARM_OFFSET, self.gripper_offset
+        ux, uy, uz = cols[1][3:]  # shoulder-lift axis, through (0, 0, d1)
+        o2 = _on_axis(cols[2], (0.0, 0.0, d1))  # elbow
+        o3 = _on_axis(cols[3], o2)  # wrist 1
+        wx, wy, wz = cols[3][3:]
+        o4 = (o3[0] + d4 * wx, o3[1] + d4 * wy, o3[2] + d4 * wz)
+        ax, ay, az = cols[4][3:]
+        o5 = (o4[0] + d5 * ax, o4[1] + d5 * ay, o4[2] + d5 * az)
+        bx, by, bz = cols[5][3:]
+        flange = (o5[0] + d6 * bx, o5[1] + d6 * by, o5[2] + d6 * bz)
+        ends = np.array(
+            [
+                # first ends
+                (0.0, 0.0, 0.0),
+                (ua * ux, ua * uy, d1 + ua * uz),
+                (o2[0] + fa * ux, o2[1] + fa * uy, o2[2] + fa * uz),
+                (o3[0] + fa * wx, o3[1] + fa * wy, o3[2] + fa * wz),
+                o4,
+                o5,
+                flange,
+                # second ends
+                (0.0, 0.0, d1),
+                (o2[0] + ua * ux, o2[1] + ua * uy, o2[2] + ua * uz),
+                (o3[0] + fa * ux, o3[1] + fa * uy, o3[2] + fa * uz),
+                o4,
+                o5,
+                flange,
+                (flange[0] + grip * bx, flange[1] + grip * by, flange[2] + grip * bz),
+            ]
         )
+        return Capsules(a=ends[:7], b=ends[7:], radius=self._radius.copy(), names=LINK_NAMES)
 
     def check_joint_state(self, q: ArrayLike, dq: ArrayLike | None = None) -> None:
         """Check a joint state against the UR5e's limits.
