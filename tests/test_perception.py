@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -234,8 +234,7 @@ def random_extrinsics(seed: int) -> CameraExtrinsics:
 def test_deprojection_inverts_projection(x, y, z, seed) -> None:  # type: ignore[no-untyped-def]
     u = INTRINSICS.fx * x / z + INTRINSICS.cx
     v = INTRINSICS.fy * y / z + INTRINSICS.cy
-    if not (0 <= u <= 640 and 0 <= v <= 480):
-        return
+    assume(0 <= u <= 640 and 0 <= v <= 480)
     ext = random_extrinsics(seed)
     point = deproject(u, v, z, INTRINSICS, ext)
     expected = ext.matrix[:3, :3] @ np.array([x, y, z]) + ext.matrix[:3, 3]
