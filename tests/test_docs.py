@@ -16,7 +16,6 @@ import importlib.util
 import io
 import re
 import shlex
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -147,7 +146,10 @@ def test_mkdocs_navigation_and_links() -> None:
             assert (page.parent / target).exists(), f"{page.name}: broken link {target}"
 
 
-@pytest.mark.skipif(shutil.which("mkdocs") is None, reason="mkdocs-material not installed")
+@pytest.mark.skipif(
+    importlib.util.find_spec("mkdocs") is None or importlib.util.find_spec("material") is None,
+    reason="mkdocs-material not installed",
+)
 def test_mkdocs_build(tmp_path: Path) -> None:  # pragma: no cover - optional tooling
     result = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(tmp_path)],
