@@ -122,13 +122,13 @@ LAYOUTS: Final[dict[int, Layout]] = {
     3: Layout(
         number=3,
         name="the arm hands cubes into the user's still hand",
-        robot_cubes=((0.30, 0.30, _Z), (0.22, 0.22, _Z), (0.36, 0.22, _Z)),
+        robot_cubes=((0.18, 0.36, _Z), (0.10, 0.30, _Z), (0.22, 0.28, _Z)),
         robot_stack=None,
         user_cubes=(),
         user_stack=None,
-        handover_hand=((0.72, 0.06, 0.05), (0.95, 0.18, 0.16)),
-        handover_height=0.32,
-        handover_distance=0.32,
+        handover_hand=((0.76, 0.04, 0.03), (0.98, 0.16, 0.12)),
+        handover_height=0.30,
+        handover_distance=0.30,
     ),
 }
 

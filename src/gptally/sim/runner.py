@@ -32,7 +32,12 @@ from gptally.system.language_loop import LanguageLoop, default_decider
 from gptally.system.orchestrator import GPTally, SystemConfig
 from gptally.system.records import EventLog, LanguageState, TimeSeries
 
-__all__ = ["SimulationConfig", "SimulationResult", "check_gpt_factor", "simulate"]
+__all__ = ["START_Q", "SimulationConfig", "SimulationResult", "check_gpt_factor", "simulate"]
+
+#: Joint configuration every run starts from [rad]: the TCP at (0.25, 0.30, 0.22) m, above
+#: the robot's side of the table, gripper pointing down (found by following that target
+#: from the UR5e's home; ``tests/test_sim.py`` checks the forward kinematics).
+START_Q: tuple[float, ...] = (3.6667, -1.8354, 2.101, -1.8364, -1.5708, 0.5251)
 
 @dataclass(frozen=True)
 class SimulationConfig:
@@ -53,7 +58,7 @@ class SimulationConfig:
     slow_period: float = 0.1
     stuck_timeout_s: float = 20.0
     max_time_s: float = 240.0
-    noise: float = 0.002
+    noise: float = 0.001
     record_period: float = 0.02
 
     def __post_init__(self) -> None:
@@ -186,7 +191,7 @@ def simulate(
     g0 = 1.0 if gpt_factor is None else check_gpt_factor(gpt_factor)
     chosen = default_decider(llm, decider) if isinstance(decider, str) else decider
     model = UR5e()
-    arm = SimulatedArm(model, rate=cfg.rate, nominal_speed=lay.nominal_speed)
+    arm = SimulatedArm(model, q0=START_Q, rate=cfg.rate, nominal_speed=lay.nominal_speed)
     feed = TrackerFeed()
     human = ScriptedHuman(lay, seed=seed, noise=cfg.noise)
     task = StackingTask(lay)

@@ -105,13 +105,16 @@ class StackingTask:
         lay = self.layout
         if lay.handover_hand is not None:
             palm = self.palm()
-            above = (palm[0], palm[1], palm[2] + lay.handover_height + 0.1)
             target = (palm[0], palm[1], palm[2] + lay.handover_height)
+            back = (0.5 * (palm[0] + self._current[0]) if self._current else palm[0],
+                    0.5 * (palm[1] + self._current[1]) if self._current else palm[1],
+                    lay.travel_height + 0.1)
+            above = (target[0], target[1], target[2] + 0.08)
             return [
-                Waypoint(above, TaskAction.PLACING),
+                Waypoint(above, TaskAction.PLACING, "handover"),
                 Waypoint(target, TaskAction.PLACING, "handover"),
                 Waypoint(None, TaskAction.PLACING, "release", lay.dwell_s),
-                Waypoint(above, TaskAction.PICKING),
+                Waypoint(back, TaskAction.PICKING),
             ]
         assert lay.robot_stack is not None
         sx, sy, sz = lay.robot_stack
@@ -181,7 +184,10 @@ class StackingTask:
             remaining = math.sqrt((tx - ex) ** 2 + (ty - ey) ** 2 + (tz - ez) ** 2)
             if remaining < self._best - 0.01:
                 self._best = remaining
-            if remaining <= REACHED_M or self._handed_over(wp, now):
+            if self._handed_over(wp, now):
+                self._skip_to_release()
+                continue
+            if remaining <= REACHED_M:
                 self._advance()
                 continue
             return TaskCommand(np.array(wp.target), self.layout.nominal_speed, wp.action,
@@ -197,6 +203,14 @@ class StackingTask:
             return now - self._hold_since >= _HOLD_S
         self._hold_since = None
         return False
+
+    def _skip_to_release(self) -> None:
+        """Layout 3: the user took the cube; go on with the release dwell."""
+        while self._plan[self._index].kind == "handover":
+            self._completed_waypoints += 1
+            self._index += 1
+        self._best = math.inf
+        self._hold_since = None
 
     def _advance(self) -> None:
         self._completed_waypoints += 1

@@ -45,7 +45,7 @@ from gptally.perception.avatar import PARTS
 from gptally.perception.coal_distance import CoalDistance
 from gptally.robot.protocol import Robot
 from gptally.robot.ur5e import UR5e
-from gptally.safety_index import SafetyIndexParams, safety_index_or_stop, speed_scale
+from gptally.safety_index import SafetyIndexParams, safety_index, speed_scale
 from gptally.ssm import SeparationPair, SpeedGovernor
 from gptally.system.interfaces import PerceptionSnapshot, PerceptionSource, Task
 from gptally.system.language_loop import LanguageLoop, StopRequest, WorldView
@@ -89,8 +89,8 @@ class SystemConfig:
     rate: float = 500.0
     max_perception_age: float = 0.2
     max_cycle_gap: float = 0.01
-    resume_margin: float = 0.05
-    position_gain: float = 5.0
+    resume_margin: float = 0.1
+    position_gain: float = 10.0
     record_period: float = 0.02
     series_capacity: int = 200_000
     world_period: float = 0.1
@@ -223,7 +223,6 @@ class GPTally:
         self._next_record = -math.inf
         self._next_world = -math.inf
         self._watchdog_reason = ""
-        self._last_gpt = -1.0
         # running metrics
         self._n = 0
         self._t0: float | None = None
@@ -302,8 +301,6 @@ class GPTally:
         robot = self.robot
         lang = self.language.state
         g = lang.gpt_factor
-        if g != self._last_gpt:
-            self._last_gpt = g
         last = self._last_now
         self._last_now = now
         if self._t0 is None:
@@ -366,9 +363,8 @@ class GPTally:
             dq = qdot if qdot is not None else self._joint_velocity(q, v_nom)
             v_r = model.point_jacobian(q, pair.robot_capsule, pair.robot_point) @ dq
         v_h = pair.human_velocity
-        si = safety_index_or_stop(pair.human_point, pair.robot_point,
-                                  _ZERO3 if v_h is None else v_h, v_r,
-                                  gpt_factor=g, params=self.si_params)
+        si = self._safety_index(pair.human_point, pair.robot_point,
+                                _ZERO3 if v_h is None else v_h, v_r, g)
         n = pair.normal
         toward = float(v_r @ n)
         human_toward = None if v_h is None else -float(v_h @ n)
@@ -416,6 +412,21 @@ class GPTally:
         self._account(now, si, 1.0 - si, pair.distance, ee_speed, scale, g,
                       pair.human_part_index, _LIMIT[limited])
         return scale
+
+    def _safety_index(self, human: NDArray[np.float64], robot: NDArray[np.float64],
+                      v_h: NDArray[np.float64], v_r: NDArray[np.float64], g: float) -> float:
+        """:func:`gptally.safety_index.safety_index_or_stop` without its warning filter.
+
+        GPT_f comes validated in [0, 2] from :class:`LanguageState`, so nothing can warn;
+        any invalid state still gives SI = 0 (stop), never motion.
+        """
+        try:
+            si = safety_index(human, robot, v_h, v_r, gpt_factor=g, params=self.si_params)
+        except Exception:  # the control loop stops, it does not crash
+            return 0.0
+        if not isinstance(si, float) or not 0.0 <= si <= 1.0:
+            return 0.0
+        return si
 
     def _account(self, now: float, si: float, ds: float, distance: float, ee_speed: float,
                  scale: float, g: float, part: int, limited: int) -> None:
