@@ -437,3 +437,17 @@ def test_write_report_puts_gptally_beside_the_thesis(tmp_path: Path) -> None:
     emergent = evaluate_emergent(THESIS)
     md = write_report(emergent, tmp_path / "out")[1].read_text()
     assert md.count("Agreement with GPT-4: **24/24**") == 3
+
+
+def test_a_model_that_fails_to_compile_a_condition_gives_no_answer() -> None:
+    failing = FunctionLLM(lambda m, s: "not json at all")
+    report = evaluate_emergent(failing, decider="policy")
+    assert report.decider == "policy"
+    # no condition: nothing to compile, Prompt 3's context rules are the method's answer
+    assert report.runs["no_condition"].no_answer == 0
+    for name in ("ambiguous", "contradictory"):
+        run = report.runs[name]
+        assert run.no_answer == 24 and run.agreement == 0
+        assert all("no valid policy" in a.reason for a in run.answers)
+    offline = evaluate_emergent(None, decider="policy", runs=("ambiguous",))
+    assert offline.runs["ambiguous"].no_answer == 0  # offline: the method's own fallback

@@ -12,7 +12,9 @@ Deciders: ``"llm"`` (:class:`~gptally.decision.LLMDecider`, Prompt 3 at every st
 thesis's method; needs a model) and ``"policy"`` (:class:`~gptally.decision.PolicyDecider`,
 the condition compiled once -- offline, or by the model in structured mode -- and
 evaluated exactly). A failed request or an unparseable answer is *no answer*
-(``decision`` None), never counted as agreeing.
+(``decision`` None), never counted as agreeing; with a model compiling the condition, a
+condition it failed to compile is no answer too (offline, the context rules' decision for a
+condition the compiler does not understand is the method's own answer).
 """
 
 from __future__ import annotations
@@ -236,10 +238,32 @@ def _outcome(decider: Decider, state: DecisionState, condition: str) -> Decision
 
 
 def run_emergent_item(
-    decider: Decider, state: DecisionState, condition: str, thesis: Decision
+    decider: Decider,
+    state: DecisionState,
+    condition: str,
+    thesis: Decision,
+    *,
+    model_compiles: bool = False,
 ) -> EmergentAnswer:
-    """One state under one condition (the exact request the harness sends)."""
+    """One state under one condition (the exact request the harness sends).
+
+    Args:
+        model_compiles: the decider is a PolicyDecider whose compiler is the model; a
+            condition it could not compile (backend failure, invalid policy) is then the
+            model's *no answer*, not the context rules' fallback decision.
+    """
     outcome = _outcome(decider, state, condition)
+    if model_compiles and outcome.basis == "not-understood":
+        return EmergentAnswer(
+            state,
+            None,
+            thesis,
+            "no-answer",
+            outcome.raw,
+            outcome.latency_s,
+            "the model gave no valid policy for the condition "
+            f"(the context rules would have said {outcome.or_fallback().label})",
+        )
     return EmergentAnswer(
         state,
         outcome.decision,
@@ -282,6 +306,7 @@ def evaluate_emergent(
     if unknown:
         raise ConfigError(f"unknown emergent run(s) {unknown}: expected {list(EMERGENT_RUNS)}")
     chosen = decider if isinstance(decider, Decider) else make_decider(decider, llm)
+    model_compiles = isinstance(chosen, PolicyDecider) and llm is not None
     states = decision_states()
     work: list[tuple[EmergentTable, DecisionState, Decision]] = []
     for name in runs:
@@ -297,7 +322,9 @@ def evaluate_emergent(
     start = time.perf_counter()
     answers = run_items(
         work,
-        lambda w: run_emergent_item(chosen, w[1], w[0].condition, w[2]),
+        lambda w: run_emergent_item(
+            chosen, w[1], w[0].condition, w[2], model_compiles=model_compiles
+        ),
         concurrency=concurrency,
         progress=bar,
         failed=lambda a: a.decision is None,
