@@ -162,7 +162,7 @@ def test_velocity_limits_clip_a_fast_reference() -> None:
     ref = np.array([5.0, -5.0, 0.1, 0.0, 0.0, 4.0])
     result = FILTER.filter(MODEL.home, ref, [])
     assert result.found and result.status == "solved"
-    np.testing.assert_allclose(result.dq, np.clip(ref, -VMAX, VMAX), atol=1e-6)
+    np.testing.assert_allclose(result.dq, np.clip(ref, -VMAX, VMAX), atol=1e-5)  # OSQP eps
     assert f"velocity:{JOINT_NAMES[0]}" in result.active
     assert f"velocity:{JOINT_NAMES[5]}" in result.active
 
