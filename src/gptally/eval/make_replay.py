@@ -10,7 +10,7 @@ the transcript is that exact request, its fingerprint
 (:func:`gptally.llm.request_fingerprint`) and the printed answer, so
 ``--llm replay:thesis`` answers precisely the requests the harness sends. When a prompt
 template or a decision state changes, the fingerprints change: rerun this script
-(``tests/test_eval_replay.py`` fails until then).
+(``tests/test_eval.py::test_shipped_transcript_is_up_to_date`` fails until then).
 
 Table 5.9 is not in the transcript: the thesis prints the errors of GPT-4's choices, not
 the box numbers GPT-4 answered.
