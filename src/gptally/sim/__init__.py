@@ -11,11 +11,15 @@
 
 from gptally.sim.human import HandMove, ScriptedHuman, minimum_jerk
 from gptally.sim.layouts import CUBE_SIZE, LAYOUTS, USER_POSE, Layout, get_layout
+from gptally.sim.plots import layout_figure
 from gptally.sim.runner import SimulationConfig, SimulationResult, check_gpt_factor, simulate
+from gptally.sim.sweep import DEFAULT_GPT_FACTORS, SweepJob, run_sweep, sweep_table
 from gptally.sim.task import StackingTask, Waypoint
+from gptally.sim.thesis import THESIS_RESULTS, ThesisResult, thesis_result
 
 __all__ = [
     "CUBE_SIZE",
+    "DEFAULT_GPT_FACTORS",
     "LAYOUTS",
     "USER_POSE",
     "HandMove",
@@ -24,9 +28,16 @@ __all__ = [
     "SimulationConfig",
     "SimulationResult",
     "StackingTask",
+    "SweepJob",
+    "THESIS_RESULTS",
+    "ThesisResult",
     "Waypoint",
     "check_gpt_factor",
     "get_layout",
+    "layout_figure",
     "minimum_jerk",
+    "run_sweep",
     "simulate",
+    "sweep_table",
+    "thesis_result",
 ]

@@ -115,6 +115,16 @@ class EventLog:
         self._lock = threading.Lock()
         self._counts: dict[str, int] = {}
 
+    def __getstate__(self) -> dict[str, Any]:
+        with self._lock:
+            return {"events": list(self._events), "maxlen": self._events.maxlen,
+                    "counts": dict(self._counts)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self._events = deque(state["events"], maxlen=state["maxlen"])
+        self._counts = dict(state["counts"])
+        self._lock = threading.Lock()
+
     def add(self, time: float, kind: str, **data: Any) -> Event:
         """Append an event and return it."""
         event = Event(time, kind, data)

@@ -1,0 +1,127 @@
+"""``gptally sweep``: every layout x GPT_f, the table of Tables 5.2-5.4 beside the thesis's.
+
+Runs the grid on every core (one process per run), shows a progress bar on stderr, prints
+the side-by-side table and writes one figure per layout (Figs. 5.2-5.5) into ``--out``.
+
+Examples::
+
+    gptally sweep
+    gptally sweep --layouts 1 3 --gpt-factors 0.5 1.0 1.5 2.0 --out results/ --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from gptally.errors import ConfigError, InvalidInputError
+from gptally.sim.layouts import LAYOUTS
+from gptally.sim.runner import SimulationConfig, SimulationResult, check_gpt_factor
+from gptally.sim.sweep import DEFAULT_GPT_FACTORS, run_sweep, sweep_table
+from gptally.sim.thesis import thesis_result
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``sweep`` command."""
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "sweep",
+        help="simulate every layout x GPT_f and compare with Tables 5.2-5.4",
+        description="Run every layout of Fig. 4.3 with every GPT_f in parallel and print "
+        "gptally's results beside the thesis's published values.",
+    )
+    parser.add_argument("--layouts", type=int, nargs="+", default=[1, 2, 3], metavar="N",
+                        help="layouts to run (default 1 2 3)")
+    parser.add_argument("--gpt-factors", type=float, nargs="+",
+                        default=list(DEFAULT_GPT_FACTORS), metavar="F",
+                        help="GPT_f values (default 0.5 1.0 1.5)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every run (default 0)")
+    parser.add_argument("--jobs", type=int, default=None,
+                        help="worker processes (default: every core)")
+    parser.add_argument("--decider", choices=("wait", "policy", "context"), default="wait",
+                        help="what the stopped arm does (default wait, as in Section 5.1)")
+    parser.add_argument("--max-time", type=float, default=240.0, metavar="S",
+                        help="simulated time limit per run [s] (default 240)")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="write layout<N>.png (Figs. 5.2-5.5) and sweep.md here")
+    parser.add_argument("--no-plots", action="store_true", help="do not draw the figures")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+class _Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.start = time.perf_counter()
+
+    def __call__(self, done: int, total: int, result: SimulationResult) -> None:
+        if not self.enabled:
+            return
+        width = 24
+        filled = width * done // total
+        bar = "#" * filled + "-" * (width - filled)
+        status = "ok" if result.completed else "TIMEOUT"
+        sys.stderr.write(
+            f"\r[{bar}] {done}/{total}  layout {result.layout} GPT_f {result.gpt_factor:g} "
+            f"{status}  {time.perf_counter() - self.start:5.1f} s "
+        )
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep; returns the exit code."""
+    for n in args.layouts:
+        if n not in LAYOUTS:
+            raise InvalidInputError("--layouts", n, "expected 1, 2 or 3 (Fig. 4.3)")
+    factors = [check_gpt_factor(g) for g in args.gpt_factors]
+    if args.jobs is not None and args.jobs < 1:
+        raise InvalidInputError("--jobs", args.jobs, "must be >= 1")
+    if not args.max_time > 0:
+        raise InvalidInputError("--max-time", args.max_time, "must be > 0 [s]")
+    out_dir = Path(args.out) if args.out else None
+    if out_dir is not None:
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise ConfigError(f"cannot create {str(out_dir)!r}: {error}") from error
+    progress = _Progress(sys.stderr.isatty() or not args.json)
+    start = time.perf_counter()
+    results = run_sweep(args.layouts, factors, seed=args.seed, decider=args.decider,
+                        jobs=args.jobs, config=SimulationConfig(max_time_s=args.max_time),
+                        progress=progress)
+    wall = time.perf_counter() - start
+    table = sweep_table(results)
+    figures: list[str] = []
+    if out_dir is not None:
+        (out_dir / "sweep.md").write_text(table + "\n", encoding="utf-8")
+        if not args.no_plots:
+            from gptally.sim.plots import layout_figure
+
+            for n in args.layouts:
+                runs = [r for r in results if r.layout == n]
+                path = out_dir / f"layout{n}.png"
+                layout_figure(runs, path, title=f"Layout {n} (simulated)")
+                figures.append(str(path))
+    if args.json:
+        rows = []
+        for r in results:
+            row = r.as_dict()
+            ref = thesis_result(r.layout, r.gpt_factor)
+            row["thesis"] = None if ref is None else {
+                "time_s": ref.time_s, "completed": ref.completed,
+                "avg_speed": ref.avg_speed, "avg_distance": ref.avg_distance,
+            }
+            rows.append(row)
+        print(json.dumps({"runs": rows, "wall_s": round(wall, 2), "figures": figures}))
+        return 0
+    print(table)
+    print(f"\n{len(results)} runs in {wall:.1f} s wall time"
+          + (f"; figures: {', '.join(figures)}" if figures else ""))
+    return 0
