@@ -40,6 +40,7 @@ from collections.abc import Sequence
 from typing import Any, Final, NamedTuple, Protocol
 
 import numpy as np
+from numpy import ndarray
 from numpy.typing import ArrayLike, NDArray
 
 from gptally._checks import finite_scalar
@@ -453,8 +454,10 @@ class SafetyFilter:
             try:
                 for barrier in barriers:
                     link = operator.index(barrier.link_index)
-                    px, py, pz = _three(barrier.robot_point)
-                    nx, ny, nz = _three(barrier.normal)
+                    point, normal = barrier.robot_point, barrier.normal
+                    # arrays (the usual case) unpack fastest through tolist()
+                    px, py, pz = point.tolist() if type(point) is ndarray else _three(point)
+                    nx, ny, nz = normal.tolist() if type(normal) is ndarray else _three(normal)
                     d = float(barrier.distance)
                     length = math.sqrt(nx * nx + ny * ny + nz * nz)
                     if not math.isfinite(px + py + pz + length + d):
