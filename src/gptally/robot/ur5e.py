@@ -309,7 +309,9 @@ class UR5e:
             The 4x4 homogeneous transform base -> tool0 [m].
 
         Raises:
-            InvalidInputError: wrong shape, NaN or infinite entries.
+            InvalidInputError: wrong shape, NaN or infinite entries. The joint limits
+                are not checked here (any angle has a pose); see
+                :meth:`check_joint_state`.
         """
         self._update(q)
         pose: NDArray[np.float64] = (self._data.oMi[6] * self._tool0_se3).homogeneous
