@@ -38,7 +38,7 @@ DEFAULT_NOMINAL_SPEED: Final = 0.1
 _Mode = Literal["idle", "joint", "cartesian", "target"]
 
 try:  # eigenpy ships with pinocchio; its LDLT has less call overhead than numpy's solve
-    from eigenpy import LDLT as _LDLT  # type: ignore[import-untyped]
+    from eigenpy import LDLT as _LDLT
 
     def _solve_spd(matrix: NDArray[np.float64], rhs: NDArray[np.float64]) -> NDArray[np.float64]:
         """Solve ``matrix @ x = rhs`` for a symmetric positive definite ``matrix``."""
