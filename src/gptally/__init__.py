@@ -18,7 +18,6 @@ __version__ = "0.1.0"
 
 # public name -> module that defines it (imported on first access)
 _LAZY = {
-    "safety_index": "gptally.safety_index",
     "danger_score": "gptally.safety_index",
     "speed_scale": "gptally.safety_index",
     "SafetyIndexParams": "gptally.safety_index",
