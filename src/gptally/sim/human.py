@@ -212,17 +212,28 @@ class ScriptedHuman:
 
     # ----------------------------------------------------------------- keypoints
     def true_keypoints(self) -> dict[str, FloatArray]:
-        """The nine keypoints without measurement noise (base frame [m])."""
+        """The nine keypoints without measurement noise (base frame [m]).
+
+        A wrist beyond the arm's reach pulls its shoulder (and the head) forward: the user
+        leans toward a far cube instead of stretching the arm.
+        """
         points = dict(self._base)
+        reach = 0.97 * (UPPER_ARM + FOREARM)
+        lean = np.zeros(3)
         for side in ("left", "right"):
             wrist = self._hands[side].position
             shoulder = self._base[f"{side}_shoulder"]
+            delta = wrist - shoulder
+            length = float(np.linalg.norm(delta))
+            if length > reach:
+                shift = delta * ((length - reach) / length)
+                shoulder = shoulder + shift
+                if float(np.linalg.norm(shift)) > float(np.linalg.norm(lean)):
+                    lean = shift
+            points[f"{side}_shoulder"] = shoulder
             points[f"{side}_wrist"] = wrist
             points[f"{side}_elbow"] = _elbow(shoulder, wrist, -1.0 if side == "left" else 1.0)
-        # the head leans toward a hand that reaches far forward
-        reach = min(float(self._hands[s].position[0]) for s in ("left", "right"))
-        lean = max(0.0, 0.62 - reach) * 0.3
-        points["nose"] = self._base["nose"] - np.array([lean, 0.0, 0.5 * lean])
+        points["nose"] = self._base["nose"] + 0.8 * lean
         return points
 
     def keypoints(self) -> dict[str, tuple[float, float, float]]:

@@ -163,7 +163,7 @@ def simulate(
     say: str | None = None,
     condition: str = "",
     llm: LLM | None = None,
-    decider: Decider | str = "policy",
+    decider: Decider | str | None = None,
     seed: int = 0,
     config: SimulationConfig | None = None,
     floor_enabled: bool = True,
@@ -177,7 +177,9 @@ def simulate(
         say: an utterance said at t = 0 (routed, e.g. to the GPT_f estimate).
         condition: the user's condition for the decision module.
         llm: a language model, or None for the offline interpreter.
-        decider: ``"policy"``, ``"llm"``, ``"context"`` or a :class:`Decider`.
+        decider: ``"wait"`` (the Section 5.1 protocol), ``"policy"``, ``"llm"``,
+            ``"context"`` or a :class:`Decider`; default ``"policy"`` when a condition is
+            given, else ``"wait"``.
         seed: seed of the person's jitter and of the keypoint noise.
         config: timing.
         floor_enabled: the ISO/TS 15066 floor (on by default; off logs a warning).
@@ -189,6 +191,8 @@ def simulate(
     lay = layout if isinstance(layout, Layout) else get_layout(layout)
     cfg = config if config is not None else SimulationConfig()
     g0 = 1.0 if gpt_factor is None else check_gpt_factor(gpt_factor)
+    if decider is None:
+        decider = "policy" if condition else "wait"
     chosen = default_decider(llm, decider) if isinstance(decider, str) else decider
     model = UR5e()
     arm = SimulatedArm(model, q0=START_Q, rate=cfg.rate, nominal_speed=lay.nominal_speed)
