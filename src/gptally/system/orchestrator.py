@@ -379,7 +379,8 @@ class GPTally:
         limited = decision.limited_by
 
         if self._mode == _TASK and si < self._stop_si:
-            self._enter_stop(now, cmd.action, cmd.objective, ee, pair.human_point, lang)
+            self._enter_stop(now, cmd.action, cmd.objective, ee, pair.human_point, lang,
+                             pair.distance, pair.human_part)
         if self._mode == _STOPPED:
             if si >= self._resume_si:
                 self._resume(now)
@@ -494,14 +495,14 @@ class GPTally:
 
     def _enter_stop(self, now: float, action: Any, objective: tuple[float, float, float],
                     ee: NDArray[np.float64], human: NDArray[np.float64],
-                    lang: LanguageState) -> None:
+                    lang: LanguageState, distance: float, part: str) -> None:
         self._mode = _STOPPED
         self._stop_id += 1
         self._stops += 1
         self._stop_since = now
         self._stop_posted = now
         self.log.add(now, "stop", stop_id=self._stop_id, gpt_factor=lang.gpt_factor,
-                     distance=round(self.last_distance, 4), human_part=self.last_human_part,
+                     distance=round(distance, 4), human_part=part,
                      action=str(action.value))
         context = self._context(action, objective, ee, human, lang, now)
         self.language.post_stop(StopRequest(self._stop_id, now, context))
