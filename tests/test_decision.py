@@ -402,3 +402,27 @@ def test_cycle_redecides_every_two_seconds_while_waiting() -> None:
     assert decider.calls == 3
     with pytest.raises(InvalidInputError):
         DecisionCycle(decider, redecide_after_s=0.0)
+
+
+class _Broken(Decider):
+    kind = "broken"
+
+    def decide(self, context: DecisionContext) -> DecisionOutcome:
+        raise RuntimeError("a decider bug")
+
+
+def test_cycle_turns_a_raising_decider_into_no_answer() -> None:
+    event = DecisionCycle(_Broken()).tick(_ctx(), 0.0)
+    assert event is not None and event.decision is W  # the documented no-answer fallback
+    assert event.outcome.decision is None and "RuntimeError" in event.outcome.reason
+
+
+def test_cycle_with_context_rules_stops_waiting_after_five_seconds() -> None:
+    # close to the objective (0.1 m) and no closer block: Prompt 3 says wait, for 5 s at most
+    ctx = _ctx(end_effector=(0.4, -0.3, 0.15), blocks=())
+    cycle = DecisionCycle(ContextRulesDecider())
+    decisions = []
+    for t in (0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0):
+        event = cycle.tick(ctx.with_time_stopped(t), t)
+        decisions.append(None if event is None else event.decision)
+    assert decisions == [W, None, W, None, W, None, D, None, None]

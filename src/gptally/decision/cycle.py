@@ -3,7 +3,9 @@
 Section 3.6: "The decision-making process is reinitiated if the robot remains inactive
 after an additional two-second period." :class:`DecisionCycle` is the small state machine
 the orchestrator ticks from its slow loop: it asks the decider when the arm stops, applies
-the documented no-answer fallback (WAIT), and asks again after each 2 s of waiting.
+the documented no-answer fallback (WAIT) -- also when a decider breaks its contract and
+raises, so no exception reaches the orchestrator's loop -- and asks again after each 2 s
+of waiting.
 WITHDRAW and CHANGE_OBJECTIVE hand control to the motion functions h2/h3; the cycle then
 stays quiet until the arm moves again (``tick(None, ...)``) or :meth:`DecisionCycle.reset`.
 """
@@ -104,7 +106,15 @@ class DecisionCycle:
         return None
 
     def _decide(self, context: DecisionContext, now: float, *, redecision: bool) -> CycleEvent:
-        outcome = self.decider.decide(context)
+        try:
+            outcome = self.decider.decide(context)
+        except Exception as error:  # a decider that breaks its contract is no answer
+            outcome = DecisionOutcome(
+                None,
+                getattr(self.decider, "kind", "decider"),
+                "no-answer",
+                reason=f"decider raised {type(error).__name__}: {error}"[:300],
+            )
         decision = outcome.or_fallback(self.no_answer_fallback)
         self._last, self._last_time = decision, now
         return CycleEvent(decision, outcome, redecision, now)
