@@ -37,6 +37,7 @@ from gptally.intents import (
     WithdrawRequest,
 )
 from gptally.language import (
+    LANGUAGE_OVERHEAD_S,
     aestimate_gpt_factor_detailed,
     aroute_detailed,
     estimate_gpt_factor,
@@ -301,7 +302,7 @@ def test_loopback_429_with_retry_after_then_success(llm_server: LoopbackServer) 
     assert estimate.source == "llm" and estimate.gpt_factor == 1.2  # type: ignore[attr-defined]
     assert len(llm_server.requests) == 2
     assert llm_server.requests[1].time - llm_server.requests[0].time >= 0.18
-    assert elapsed < llm.max_elapsed_s + 0.5
+    assert elapsed <= llm.max_elapsed_s + LANGUAGE_OVERHEAD_S
 
 
 FAULTS = {
@@ -323,7 +324,7 @@ def test_loopback_faults_fall_back_within_the_bound(llm_server: LoopbackServer, 
         bound = llm.max_elapsed_s
     assert estimate.source == "fallback"  # type: ignore[attr-defined]
     assert estimate.gpt_factor == max(1.3, OFFLINE.gpt_factor("I feel confident around robots"))  # type: ignore[attr-defined]
-    assert elapsed < bound + 0.5
+    assert elapsed <= bound + LANGUAGE_OVERHEAD_S
 
 
 def test_loopback_connection_refused() -> None:
@@ -332,7 +333,7 @@ def test_loopback_connection_refused() -> None:
         bound = llm.max_elapsed_s
     assert estimate.source == "fallback" and estimate.gpt_factor == 1.6  # type: ignore[attr-defined]
     assert "LLMConnectionError" in estimate.reason  # type: ignore[attr-defined]
-    assert elapsed < bound + 0.5
+    assert elapsed <= bound + LANGUAGE_OVERHEAD_S
 
 
 # --------------------------------------------------------------------------- CLI

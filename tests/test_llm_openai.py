@@ -5,6 +5,8 @@ from __future__ import annotations
 import asyncio
 import email.utils
 import random
+import subprocess
+import sys
 import time
 from typing import Any
 
@@ -34,7 +36,7 @@ from gptally.llm import (
     StructuredOutput,
     parse_chat_completion,
 )
-from gptally.llm.provider import _retry_after_s
+from gptally.llm.provider import ATTEMPT_OVERHEAD_S, _retry_after_s
 
 MESSAGES = [ChatMessage("system", "You rate safety."), ChatMessage("user", "I am afraid")]
 SECRET = "sk-test-SECRET-0123456789"
@@ -218,6 +220,27 @@ def test_retries_are_bounded_in_count_and_time(
     assert "internal" in str(info.value)
 
 
+def test_max_elapsed_is_the_documented_formula() -> None:
+    llm = make_llm("http://127.0.0.1:9/v1", timeout_s=1.5, max_retries=3, max_backoff_s=0.7)
+    expected = 4 * (1.5 + ATTEMPT_OVERHEAD_S) + 3 * 0.7
+    assert llm.max_elapsed_s == pytest.approx(expected)
+    assert 0 < ATTEMPT_OVERHEAD_S <= 0.1  # an allowance, small against real timeouts
+    llm.close()
+
+
+def test_the_transport_is_loaded_when_the_provider_is_built() -> None:
+    # httpx loads its transport (httpcore, 0.1-0.25 s on a busy machine) with the first
+    # client; the provider does it when built, so no request pays for it inside its timeout.
+    # A fresh interpreter, because pytest's plugins have already imported it here.
+    code = (
+        "import sys; from gptally.llm.provider import OpenAICompatibleProvider as P; "
+        "before = 'httpcore' in sys.modules; P(base_url='http://127.0.0.1:9/v1'); "
+        "print(before, 'httpcore' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["False", "True"]
+
+
 @pytest.mark.parametrize(
     ("status", "retried"),
     [
@@ -333,7 +356,7 @@ def test_trickling_server_cannot_hold_a_blocking_attempt_much_beyond_the_timeout
     with pytest.raises(LLMTimeoutError):
         llm.complete(MESSAGES)
     llm.close()
-    assert time.monotonic() - start <= 2 * TIMEOUT + 0.1
+    assert time.monotonic() - start <= 2 * TIMEOUT + ATTEMPT_OVERHEAD_S  # documented
 
 
 # -- secrets and configuration -------------------------------------------------------------
@@ -497,7 +520,8 @@ def test_async_connection_refused_and_trickle(llm_server: LoopbackServer) -> Non
         start = time.monotonic()
         with pytest.raises(LLMTimeoutError):
             await trickle.acomplete(MESSAGES)
-        assert time.monotonic() - start <= TIMEOUT + 0.1  # a hard deadline with asyncio
+        # a hard deadline with asyncio
+        assert time.monotonic() - start <= TIMEOUT + ATTEMPT_OVERHEAD_S
         await trickle.aclose()
 
     asyncio.run(main())

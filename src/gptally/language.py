@@ -23,6 +23,12 @@ Documented outcomes (no exception reaches the caller for a model's failure):
   suspicious, a model's answer below the offline value (which is never below the neutral
   1.0 for such utterances) is replaced by the offline value (``guarded=True``).
 
+Time: a call with a model ends within the backend's own bound (for
+:class:`~gptally.llm.OpenAICompatibleLLM`, its ``max_elapsed_s``: the configured timeout
+and backoff over every attempt, see :mod:`gptally.llm.provider`) plus
+:data:`LANGUAGE_OVERHEAD_S` for this layer's own work (rendering the prompt, parsing, the
+offline interpreter: well under a millisecond when the machine is idle).
+
 Only a non-string ``text``, an invalid ``previous`` or an ``llm`` that is not an
 :class:`~gptally.llm.LLM` raise
 (:class:`~gptally.errors.InvalidInputError`): those are the caller's bugs.
@@ -56,6 +62,7 @@ from gptally.parsing import Interval, parse_choice
 from gptally.prompts import GPT_FACTOR, OBJECT_INTENT, ROUTER, WITHDRAW_INTENT, PromptTemplate
 
 __all__ = [
+    "LANGUAGE_OVERHEAD_S",
     "GptFactorEstimate",
     "IntentResult",
     "RouteResult",
@@ -75,6 +82,13 @@ logger = logging.getLogger(__name__)
 Source = Literal["llm", "offline", "fallback"]
 """Who produced a language result: the model, the offline interpreter by choice, or the
 offline interpreter because the model failed."""
+
+LANGUAGE_OVERHEAD_S = 0.05
+"""This layer's own time allowance per call on top of the backend's bound [s].
+
+Rendering a prompt, parsing the answer and running the offline interpreter take well under
+1 ms (``benchmarks/offline_interpreter.py``); the allowance covers a loaded machine.
+"""
 
 #: A model's GPT_f beyond this magnitude is absurd (no answer), not clamped.
 GPT_FACTOR_PARSE_LIMIT = 10.0

@@ -20,8 +20,14 @@ deadline over the whole attempt. The blocking client applies ``timeout_s`` to co
 sending and to every network read, and checks the attempt's deadline between reads, so
 only a server that trickles its answer byte by byte can hold a blocking attempt for up to
 about ``2 * timeout_s``. The whole call therefore ends within
-:attr:`OpenAICompatibleProvider.max_elapsed_s` ``= (max_retries + 1) * timeout_s +
-max_retries * max_backoff_s`` (plus that trickle allowance for blocking calls).
+:attr:`OpenAICompatibleProvider.max_elapsed_s` ``= (max_retries + 1) * (timeout_s +
+ATTEMPT_OVERHEAD_S) + max_retries * max_backoff_s`` (plus that trickle allowance for
+blocking calls). :data:`ATTEMPT_OVERHEAD_S` is the client's own allowance per attempt: the
+time an attempt or a backoff sleep may overrun its nominal length because the client
+encodes, decodes and is woken up late by a busy scheduler. It is an allowance, not a
+measured worst case; ``benchmarks/llm_overhead.py`` measures the real overhead (about a
+millisecond on loopback). The HTTP transport is loaded when the provider is built, so the
+first request does not pay for that import.
 
 Secrets: the API key is sent as ``Authorization: Bearer ...``. It never appears in ``repr``,
 logs or error messages; response bodies quoted in errors have it masked.
@@ -56,6 +62,7 @@ from gptally.errors import (
 )
 
 __all__ = [
+    "ATTEMPT_OVERHEAD_S",
     "DEFAULT_BASE_URL",
     "MAX_RESPONSE_BYTES",
     "HTTPResult",
@@ -77,6 +84,15 @@ RETRY_STATUS = frozenset({408, 429})
 """Status codes retried besides every 5xx."""
 
 _JITTER = 0.1  # fraction of the backoff added at random
+ATTEMPT_OVERHEAD_S = 0.1
+"""The client's own time allowance per attempt [s], included in ``max_elapsed_s``.
+
+Covers what the nominal ``timeout_s`` and backoff waits do not: building and encoding the
+request, decoding the answer, and a late wake-up of a timed-out read or a backoff sleep on
+a loaded machine (CI runs on 2 shared cores). The overhead measured on loopback is about
+1 ms per request (``benchmarks/llm_overhead.py``); the allowance is two orders larger so
+that the documented bound holds under load, and it is small against real timeouts.
+"""
 MAX_RESPONSE_BYTES = 8 * 1024 * 1024
 """Default cap on a response body; a larger answer is an LLMResponseError (no retry)."""
 _BODY_EXCERPT = 500  # characters of an error body kept in LLMStatusError
@@ -97,6 +113,28 @@ def _ssl_context() -> ssl.SSLContext:
         if _SSL_CONTEXT is None:
             _SSL_CONTEXT = httpx.create_ssl_context()
         return _SSL_CONTEXT
+
+
+_TRANSPORT_LOCK = threading.Lock()
+_TRANSPORT_LOADED = False
+
+
+def _load_transport() -> None:
+    """Import httpx's HTTP transport once per process, outside any request's time.
+
+    httpx loads its transport (httpcore, and with it any async backend that is installed)
+    when the first client is created, which costs 0.1-0.25 s on a busy machine. Clients are
+    created lazily at the first request, so without this the first request of a process
+    would spend that time inside its own timeout budget.
+    """
+    global _TRANSPORT_LOADED
+    if _TRANSPORT_LOADED:
+        return
+    context = _ssl_context()
+    with _TRANSPORT_LOCK:
+        if not _TRANSPORT_LOADED:
+            httpx.HTTPTransport(verify=context).close()
+            _TRANSPORT_LOADED = True
 
 
 def resolve_base_url(base_url: str | None = None) -> str:
@@ -273,6 +311,7 @@ class OpenAICompatibleProvider:
         self._aloop: asyncio.AbstractEventLoop | None = None
         self._closed = False
         self._ssl = _ssl_context()
+        _load_transport()
 
     # -- properties -----------------------------------------------------------------------
 
@@ -290,10 +329,14 @@ class OpenAICompatibleProvider:
     def max_elapsed_s(self) -> float:
         """Upper bound of one call when the server does not trickle its answer [s].
 
-        ``(max_retries + 1) * timeout_s + max_retries * max_backoff_s``.
+        ``(max_retries + 1) * (timeout_s + ATTEMPT_OVERHEAD_S) + max_retries *
+        max_backoff_s``: every attempt may take its timeout plus the client's own
+        allowance :data:`ATTEMPT_OVERHEAD_S`, and every retry waits at most
+        ``max_backoff_s``.
         """
         r = self.retry
-        return (r.max_retries + 1) * self.timeout_s + r.max_retries * r.max_backoff_s
+        per_attempt = self.timeout_s + ATTEMPT_OVERHEAD_S
+        return (r.max_retries + 1) * per_attempt + r.max_retries * r.max_backoff_s
 
     def url(self, path: str) -> str:
         """Absolute URL of an endpoint path such as ``"/chat/completions"``."""
