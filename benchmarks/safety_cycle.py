@@ -15,6 +15,8 @@ Two implementations of the distance step are timed side by side:
 It also times the per-link pairs the QP consumes (numpy ``all_pairs_from_capsules`` and
 ``CoalDistance.all_pairs``) and
 ``SafetyFilter.filter`` warm-started along a smooth trajectory with those pairs as barriers.
+``qp_median_us`` is the median over the calls that solved the QP; the calls whose
+reference was already safe (returned unchanged without a solve) are reported apart.
 
 Run: ``python benchmarks/safety_cycle.py [--json] [--cycles N]``.
 Targets (issue 3): cycle median <= 100 us and p99 <= 500 us; QP median <= 60 us.
@@ -138,6 +140,8 @@ def run(cycles: int, seed: int = 0) -> dict[str, Any]:
         "cycles": cycles,
         "targets": {"median_us": 100.0, "p99_us": 500.0, "qp_median_us": 60.0},
         "meets_targets": coal["median_us"] <= 100.0 and coal["p99_us"] <= 500.0,
+        "qp_meets_target": None if qp is None or qp["median_us"] is None
+        else qp["median_us"] <= 60.0,
         "load_average": [round(x, 2) for x in load],
         "cpu_count": os.cpu_count(),
         "python": platform.python_version(),
@@ -165,19 +169,26 @@ def _qp(arm: UR5e, avatar: HumanAvatar, cycles: int) -> dict[str, Any] | None:
             Barrier(p.robot_capsule, p.robot_point, -p.normal, p.signed_distance) for p in pairs
         ]
         steps.append((q, dq_ref, barriers))
-    statuses: dict[str, int] = {}
+    statuses: list[str] = []
 
     def step(k: int) -> None:
         q, dq_ref, barriers = steps[k]
-        result = qp_filter.filter(q, dq_ref, barriers)
-        statuses[result.status] = statuses.get(result.status, 0) + 1
+        statuses.append(qp_filter.filter(q, dq_ref, barriers).status)
 
     for k in range(500):  # warm-up along the start of the trajectory, not timed
         step(k)
     statuses.clear()
     samples = _time(lambda k: step(k + 500), cycles, warmup=0)
-    out: dict[str, Any] = dict(_stats(samples))
-    out["statuses"] = statuses
+    # The target is per warm-started *solve*: a reference that already satisfies every
+    # constraint is returned without calling OSQP ("passthrough"), and mixing those
+    # cheap calls in would pull the median down. The solve statistics are the headline.
+    solves = [t for t, s in zip(samples, statuses, strict=True) if s != "passthrough"]
+    passthrough = [t for t, s in zip(samples, statuses, strict=True) if s == "passthrough"]
+    out: dict[str, Any] = dict(_stats(solves)) if solves else {"median_us": None}
+    out["solves"] = len(solves)
+    out["all_calls"] = _stats(samples)
+    out["passthrough"] = _stats(passthrough) if passthrough else None
+    out["statuses"] = {s: statuses.count(s) for s in sorted(set(statuses))}
     return out
 
 
@@ -195,14 +206,19 @@ def main() -> None:
           f"(load average {result['load_average']}, {result['cpu_count']} CPUs)")
     for name, key in (("full cycle, coal path", "cycle"), ("full cycle, numpy path", "cycle_numpy"),
                       ("all_pairs, numpy (with capsules)", "all_pairs_numpy"),
-                      ("all_pairs, coal (with velocities)", "all_pairs_coal"), ("QP filter", "qp")):
+                      ("all_pairs, coal (with velocities)", "all_pairs_coal"),
+                      ("QP filter, warm solves", "qp")):
         stats = result[key]
-        if stats is None:
+        if stats is None or stats["median_us"] is None:
             print(f"  {name:34s} not available")
             continue
         print(f"  {name:34s} median {stats['median_us']:8.1f} us   p99 {stats['p99_us']:8.1f} us")
-    print(f"  targets: cycle median <= 100 us, p99 <= 500 us, QP median <= 60 us; "
-          f"cycle meets targets: {result['meets_targets']}")
+    qp = result["qp"]
+    if qp is not None:
+        print(f"  {'QP filter, all calls':34s} median {qp['all_calls']['median_us']:8.1f} us   "
+              f"({qp['solves']} solves of {sum(qp['statuses'].values())} calls: {qp['statuses']})")
+    print(f"  targets: cycle median <= 100 us, p99 <= 500 us, QP solve median <= 60 us; "
+          f"cycle meets targets: {result['meets_targets']}, QP: {result['qp_meets_target']}")
 
 
 if __name__ == "__main__":
