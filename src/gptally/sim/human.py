@@ -108,8 +108,9 @@ class ScriptedHuman:
     :meth:`keypoints` for the camera frame.
     """
 
-    def __init__(self, layout: Layout, *, seed: int = 0, noise: float = 0.002,
-                 jitter: float = 0.08) -> None:
+    def __init__(
+        self, layout: Layout, *, seed: int = 0, noise: float = 0.002, jitter: float = 0.08
+    ) -> None:
         if not (math.isfinite(noise) and noise >= 0.0):
             raise InvalidInputError("noise", noise, "must be finite and >= 0 [m]")
         if not (math.isfinite(jitter) and 0.0 <= jitter < 0.5):
@@ -248,7 +249,8 @@ class ScriptedHuman:
 
     def hand_position(self, side: str = "right") -> FloatArray:
         """Current wrist position of one hand [m]."""
-        return self._hands[side].position.copy()
+        position: FloatArray = self._hands[side].position.copy()
+        return position
 
 
 def _elbow(shoulder: FloatArray, wrist: FloatArray, side: float) -> FloatArray:

@@ -106,8 +106,12 @@ LAYOUTS: Final[dict[int, Layout]] = {
         name="cubes on either side, each stacks on its own side",
         robot_cubes=((0.34, 0.10, _Z), (0.30, 0.20, _Z), (0.36, 0.04, _Z), (0.28, 0.28, _Z)),
         robot_stack=(0.12, 0.42, 0.0),
-        user_cubes=(((0.74, -0.06, _Z), "left"), ((0.76, -0.12, _Z), "left"),
-                    ((0.72, -0.02, _Z), "left"), ((0.80, -0.20, _Z), "left")),
+        user_cubes=(
+            ((0.74, -0.06, _Z), "left"),
+            ((0.76, -0.12, _Z), "left"),
+            ((0.72, -0.02, _Z), "left"),
+            ((0.80, -0.20, _Z), "left"),
+        ),
         user_stack=(1.00, -0.40, 0.0),
     ),
     2: Layout(
@@ -115,8 +119,12 @@ LAYOUTS: Final[dict[int, Layout]] = {
         name="cubes in the centre, the user reaches both sides",
         robot_cubes=((0.36, 0.06, _Z), (0.38, -0.04, _Z), (0.34, 0.12, _Z), (0.40, 0.00, _Z)),
         robot_stack=(0.12, 0.42, 0.0),
-        user_cubes=(((0.74, 0.04, _Z), "right"), ((0.74, -0.08, _Z), "left"),
-                    ((0.72, 0.12, _Z), "right"), ((0.76, -0.04, _Z), "left")),
+        user_cubes=(
+            ((0.74, 0.04, _Z), "right"),
+            ((0.74, -0.08, _Z), "left"),
+            ((0.72, 0.12, _Z), "right"),
+            ((0.76, -0.04, _Z), "left"),
+        ),
         user_stack=(1.00, -0.40, 0.0),
     ),
     3: Layout(

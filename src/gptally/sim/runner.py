@@ -39,13 +39,18 @@ __all__ = ["START_Q", "SimulationConfig", "SimulationResult", "check_gpt_factor"
 #: from the UR5e's home; ``tests/test_sim.py`` checks the forward kinematics).
 START_Q: tuple[float, ...] = (3.6667, -1.8354, 2.101, -1.8364, -1.5708, 0.5251)
 
+
 @dataclass(frozen=True)
 class SimulationConfig:
     """Timing of a simulated run.
 
     Attributes:
         rate: fast-loop and arm rate [Hz].
-        camera_rate: keypoint frames per second [Hz] (30: a RealSense D435 colour stream).
+        camera_rate: keypoint frames per second [Hz]. 15: the pose estimator's rate
+            (BlazePose on a laptop CPU runs at roughly 15-30 frames per second; the depth
+            camera itself delivers 30). The tracker's staleness limit (0.2 s) is three
+            frames at this rate, and the findings are the same at 30 Hz
+            (``benchmarks/simulation.py``).
         slow_period: slow-loop period [s].
         stuck_timeout_s: no task progress for this long is a TIMEOUT [s] (Table 5.4).
         max_time_s: hard limit on simulated time [s].
@@ -54,7 +59,7 @@ class SimulationConfig:
     """
 
     rate: float = 500.0
-    camera_rate: float = 30.0
+    camera_rate: float = 15.0
     slow_period: float = 0.1
     stuck_timeout_s: float = 20.0
     max_time_s: float = 240.0
@@ -62,8 +67,14 @@ class SimulationConfig:
     record_period: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("rate", "camera_rate", "slow_period", "stuck_timeout_s", "max_time_s",
-                     "record_period"):
+        for name in (
+            "rate",
+            "camera_rate",
+            "slow_period",
+            "stuck_timeout_s",
+            "max_time_s",
+            "record_period",
+        ):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise InvalidInputError(name, value, "must be a finite number > 0")
@@ -201,22 +212,33 @@ def simulate(
     task = StackingTask(lay)
     log = EventLog()
     source = "fixed" if gpt_factor is not None else "default"
-    language = LanguageLoop(llm, decider=chosen, log=log,
-                            initial=LanguageState(gpt_factor=g0, condition=condition,
-                                                  source=source))
-    system_config = SystemConfig(rate=cfg.rate, record_period=cfg.record_period,
-                                 max_cycle_gap=5.0 / cfg.rate)
-    system = GPTally(arm, feed, task, model=model, language=language,
-                     governor=SpeedGovernor(floor_enabled=floor_enabled),
-                     si_params=si_params, config=system_config)
+    language = LanguageLoop(
+        llm,
+        decider=chosen,
+        log=log,
+        initial=LanguageState(gpt_factor=g0, condition=condition, source=source),
+    )
+    system_config = SystemConfig(
+        rate=cfg.rate, record_period=cfg.record_period, max_cycle_gap=5.0 / cfg.rate
+    )
+    system = GPTally(
+        arm,
+        feed,
+        task,
+        model=model,
+        language=language,
+        governor=SpeedGovernor(floor_enabled=floor_enabled),
+        si_params=si_params,
+        config=system_config,
+    )
     if say:
         language.say(say, at=0.0)
 
     dt = 1.0 / cfg.rate
     frame_every = max(1, round(cfg.rate / cfg.camera_rate))
     slow_every = max(1, round(cfg.slow_period * cfg.rate))
-    max_steps = int(math.ceil(cfg.max_time_s * cfg.rate))
-    stuck_steps = int(round(cfg.stuck_timeout_s * cfg.rate))
+    max_steps = math.ceil(cfg.max_time_s * cfg.rate)
+    stuck_steps = round(cfg.stuck_timeout_s * cfg.rate)
     last_progress = task.progress
     progress_step = 0
     completed = timeout = False

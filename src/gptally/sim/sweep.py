@@ -44,8 +44,9 @@ class SweepJob:
 
 
 def _run(job: SweepJob) -> SimulationResult:
-    return simulate(job.layout, gpt_factor=job.gpt_factor, seed=job.seed, decider=job.decider,
-                    config=job.config)
+    return simulate(
+        job.layout, gpt_factor=job.gpt_factor, seed=job.seed, decider=job.decider, config=job.config
+    )
 
 
 def run_sweep(
@@ -75,8 +76,11 @@ def run_sweep(
     Raises:
         InvalidInputError: an unknown layout or a GPT_f outside [0, 2].
     """
-    grid = [SweepJob(get_layout(n).number, check_gpt_factor(g), seed, decider, config)
-            for n in layouts for g in gpt_factors]
+    grid = [
+        SweepJob(get_layout(n).number, check_gpt_factor(g), seed, decider, config)
+        for n in layouts
+        for g in gpt_factors
+    ]
     workers = jobs if jobs is not None else (os.cpu_count() or 1)
     workers = max(1, min(workers, len(grid)))
     results: dict[int, SimulationResult] = {}

@@ -77,6 +77,8 @@ class StackingTask:
         self._ee_speed = 0.0
         self._best = math.inf
         self._completed_waypoints = 0
+        # the command of the current waypoint, built once (an immutable record)
+        self._cached: tuple[Waypoint, TaskCommand] | None = None
         self._next_cube()
 
     # ------------------------------------------------------------------ planning
@@ -106,9 +108,11 @@ class StackingTask:
         if lay.handover_hand is not None:
             palm = self.palm()
             target = (palm[0], palm[1], palm[2] + lay.handover_height)
-            back = (0.5 * (palm[0] + self._current[0]) if self._current else palm[0],
-                    0.5 * (palm[1] + self._current[1]) if self._current else palm[1],
-                    lay.travel_height + 0.1)
+            back = (
+                0.5 * (palm[0] + self._current[0]) if self._current else palm[0],
+                0.5 * (palm[1] + self._current[1]) if self._current else palm[1],
+                lay.travel_height + 0.1,
+            )
             above = (target[0], target[1], target[2] + 0.08)
             return [
                 Waypoint(above, TaskAction.PLACING, "handover"),
@@ -190,8 +194,14 @@ class StackingTask:
             if remaining <= REACHED_M:
                 self._advance()
                 continue
-            return TaskCommand(np.array(wp.target), self.layout.nominal_speed, wp.action,
-                               self._objective(wp))
+            cached = self._cached
+            if cached is None or cached[0] is not wp:
+                command = TaskCommand(
+                    np.array(wp.target), self.layout.nominal_speed, wp.action,
+                    self._objective(wp),
+                )
+                self._cached = cached = (wp, command)
+            return cached[1]
         return TaskCommand(None, 0.0, TaskAction.PLACING, (0.0, 0.0, 0.0))
 
     def _handed_over(self, wp: Waypoint, now: float) -> bool:

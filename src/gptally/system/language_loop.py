@@ -226,10 +226,12 @@ class LanguageLoop:
     def set_gpt_factor(self, gpt_factor: float, now: float = 0.0, source: str = "fixed") -> None:
         """Publish a GPT_f directly (validated; e.g. the CLI's ``--gpt-factor``)."""
         old = self._state
-        self._state = replace(old, gpt_factor=float(gpt_factor), source=source,
-                              version=old.version + 1)
-        self.log.add(now, "gpt_factor", old=old.gpt_factor, new=self._state.gpt_factor,
-                     source=source)
+        self._state = replace(
+            old, gpt_factor=float(gpt_factor), source=source, version=old.version + 1
+        )
+        self.log.add(
+            now, "gpt_factor", old=old.gpt_factor, new=self._state.gpt_factor, source=source
+        )
 
     # ---------------------------------------------------------------- running
     def step(self, now: float) -> None:
@@ -272,8 +274,15 @@ class LanguageLoop:
     def _utterance(self, text: str, now: float) -> None:
         routed = route_detailed(text, self.llm)
         topic = str(routed.topic.value)
-        self.log.add(now, "utterance", text=text, topic=topic, source=routed.source,
-                     raw=routed.raw_text, latency_s=round(routed.latency_s, 6))
+        self.log.add(
+            now,
+            "utterance",
+            text=text,
+            topic=topic,
+            source=routed.source,
+            raw=routed.raw_text,
+            latency_s=round(routed.latency_s, 6),
+        )
         if routed.source == "fallback":
             self.log.add(now, "fallback", rule="route", reason=routed.reason)
         if topic == "safety":
@@ -288,15 +297,25 @@ class LanguageLoop:
     def _safety(self, text: str, now: float) -> None:
         old = self._state
         estimate = estimate_gpt_factor_detailed(text, self.llm, previous=old.gpt_factor)
-        self._state = replace(old, gpt_factor=estimate.gpt_factor, source=estimate.source,
-                              version=old.version + 1)
-        self.log.add(now, "gpt_factor", old=old.gpt_factor, new=estimate.gpt_factor,
-                     source=estimate.source, raw=estimate.raw_text, reason=estimate.reason,
-                     latency_s=round(estimate.latency_s, 6), clamped=estimate.clamped,
-                     guarded=estimate.guarded)
+        self._state = replace(
+            old, gpt_factor=estimate.gpt_factor, source=estimate.source, version=old.version + 1
+        )
+        self.log.add(
+            now,
+            "gpt_factor",
+            old=old.gpt_factor,
+            new=estimate.gpt_factor,
+            source=estimate.source,
+            raw=estimate.raw_text,
+            reason=estimate.reason,
+            latency_s=round(estimate.latency_s, 6),
+            clamped=estimate.clamped,
+            guarded=estimate.guarded,
+        )
         if estimate.source == "fallback":
-            self.log.add(now, "fallback", rule="gpt_factor", reason=estimate.reason,
-                         used=estimate.gpt_factor)
+            self.log.add(
+                now, "fallback", rule="gpt_factor", reason=estimate.reason, used=estimate.gpt_factor
+            )
 
     def _condition(self, text: str, now: float) -> None:
         start = time.perf_counter()
@@ -306,10 +325,18 @@ class LanguageLoop:
         detail: dict[str, object] = {}
         if isinstance(self.decider, PolicyDecider):
             compiled = self.decider.compile(text)
-            detail = {"understood": compiled.understood,
-                      "findings": [str(f) for f in compiled.findings]}
-        self.log.add(now, "condition", text=text, decider=self.decider.kind,
-                     latency_s=round(time.perf_counter() - start, 6), **detail)
+            detail = {
+                "understood": compiled.understood,
+                "findings": [str(f) for f in compiled.findings],
+            }
+        self.log.add(
+            now,
+            "condition",
+            text=text,
+            decider=self.decider.kind,
+            latency_s=round(time.perf_counter() - start, 6),
+            **detail,
+        )
 
     def _withdraw(self, text: str, now: float) -> None:
         result = interpret_withdraw_request(text, self.llm)
@@ -317,21 +344,30 @@ class LanguageLoop:
         if world is None:
             self.log.add(now, "fallback", rule="withdraw_request", reason="no scene yet")
             return
-        scene = WithdrawalScene(robot_position=world.end_effector,
-                                obstacle_position=world.human_point,
-                                user_position=self.user_position,
-                                stack_position=world.stack or (0.3, 0.3, 0.1),
-                                parking=self._extra.parking or self.constraints.parking)
+        scene = WithdrawalScene(
+            robot_position=world.end_effector,
+            obstacle_position=world.human_point,
+            user_position=self.user_position,
+            stack_position=world.stack or (0.3, 0.3, 0.1),
+            parking=self._extra.parking or self.constraints.parking,
+        )
         checked = modified_withdrawal_intent(result.intent, scene, self.constraints, world.si)
         command = checked.command
         for fallback in checked.fallbacks:
             self.log.add(now, "fallback", rule=fallback.rule.value, detail=fallback.detail)
         if isinstance(command, GoToParking):
             extra = self._extra
-            self._extra = replace(extra, parking=command.point,
-                                  parking_version=extra.parking_version + 1)
-            self.log.add(now, "withdraw_request", parking=list(command.point),
-                         moved=command.moved, source=result.source, raw=result.raw_text)
+            self._extra = replace(
+                extra, parking=command.point, parking_version=extra.parking_version + 1
+            )
+            self.log.add(
+                now,
+                "withdraw_request",
+                parking=list(command.point),
+                moved=command.moved,
+                source=result.source,
+                raw=result.raw_text,
+            )
 
     def _objective(self, text: str, now: float) -> None:
         result = interpret_object_query(text, self.llm)
@@ -339,17 +375,29 @@ class LanguageLoop:
         if world is None or not world.blocks:
             self.log.add(now, "fallback", rule="objective_request", reason="no blocks left")
             return
-        scene = ObjectiveScene(objects=world.blocks, robot_position=world.end_effector,
-                               user_position=self.user_position, stack_position=world.stack)
+        scene = ObjectiveScene(
+            objects=world.blocks,
+            robot_position=world.end_effector,
+            user_position=self.user_position,
+            stack_position=world.stack,
+        )
         checked = choose_objective_intent(result.intent, scene, self.constraints, world.si)
         for fallback in checked.fallbacks:
             self.log.add(now, "fallback", rule=fallback.rule.value, detail=fallback.detail)
         if isinstance(checked.command, GoToObject):
             extra = self._extra
-            self._extra = replace(extra, objective=checked.command.position,
-                                  objective_version=extra.objective_version + 1)
-            self.log.add(now, "objective_request", block=list(checked.command.position),
-                         source=result.source, raw=result.raw_text)
+            self._extra = replace(
+                extra,
+                objective=checked.command.position,
+                objective_version=extra.objective_version + 1,
+            )
+            self.log.add(
+                now,
+                "objective_request",
+                block=list(checked.command.position),
+                source=result.source,
+                raw=result.raw_text,
+            )
 
     # ---------------------------------------------------------------- decisions
     def _tick_decision(self, now: float) -> None:
@@ -370,17 +418,32 @@ class LanguageLoop:
             return
         self._seq += 1
         outcome = event.outcome
-        record = DecisionRecord(request.stop_id, self._seq, event.decision, outcome,
-                                event.redecision, now)
+        record = DecisionRecord(
+            request.stop_id, self._seq, event.decision, outcome, event.redecision, now
+        )
         self._decision = record
-        self.log.add(now, "decision", stop_id=request.stop_id, decision=event.decision.name,
-                     redecision=event.redecision, source=outcome.source, basis=outcome.basis,
-                     raw=outcome.raw, latency_s=round(outcome.latency_s, 6),
-                     answered=outcome.answered, reason=outcome.reason,
-                     time_stopped_s=round(context.time_stopped_s, 3))
+        self.log.add(
+            now,
+            "decision",
+            stop_id=request.stop_id,
+            decision=event.decision.name,
+            redecision=event.redecision,
+            source=outcome.source,
+            basis=outcome.basis,
+            raw=outcome.raw,
+            latency_s=round(outcome.latency_s, 6),
+            answered=outcome.answered,
+            reason=outcome.reason,
+            time_stopped_s=round(context.time_stopped_s, 3),
+        )
         if not outcome.answered:
-            self.log.add(now, "fallback", rule="decision_no_answer",
-                         used=event.decision.name, reason=outcome.reason)
+            self.log.add(
+                now,
+                "fallback",
+                rule="decision_no_answer",
+                used=event.decision.name,
+                reason=outcome.reason,
+            )
 
 
 class WaitDecider(Decider):

@@ -98,8 +98,16 @@ class SystemConfig:
     withdraw_max_s: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ("rate", "max_perception_age", "max_cycle_gap", "position_gain",
-                     "record_period", "world_period", "stop_refresh", "withdraw_max_s"):
+        for name in (
+            "rate",
+            "max_perception_age",
+            "max_cycle_gap",
+            "position_gain",
+            "record_period",
+            "world_period",
+            "stop_refresh",
+            "withdraw_max_s",
+        ):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise InvalidInputError(name, value, "must be a finite number > 0")
@@ -189,21 +197,31 @@ class GPTally:
         self.perception = perception
         self.task = task
         found = getattr(robot, "model", None)
-        self.model: UR5e = model if model is not None else (
-            found if isinstance(found, UR5e) else UR5e()
+        self.model: UR5e = (
+            model if model is not None else (found if isinstance(found, UR5e) else UR5e())
         )
         self.config = config if config is not None else SystemConfig()
         self.si_params = si_params if si_params is not None else SafetyIndexParams()
         self.governor = governor if governor is not None else SpeedGovernor()
         self.constraints = constraints if constraints is not None else Constraints()
         self.log = language.log if language is not None else EventLog()
-        self.language = language if language is not None else LanguageLoop(
-            llm, decider=decider, log=self.log, constraints=self.constraints,
-            initial=LanguageState(gpt_factor=float(gpt_factor), condition=condition,
-                                  source="fixed"),
+        self.language = (
+            language
+            if language is not None
+            else LanguageLoop(
+                llm,
+                decider=decider,
+                log=self.log,
+                constraints=self.constraints,
+                initial=LanguageState(
+                    gpt_factor=float(gpt_factor), condition=condition, source="fixed"
+                ),
+            )
         )
         self.series = TimeSeries(self.config.series_capacity)
-        self._engine = CoalDistance(self.model)
+        # UR5e satisfies PinocchioArm at run time; its link_joints is a read-only Final
+        # attribute, which mypy does not accept for the protocol's plain attribute
+        self._engine = CoalDistance(self.model)  # type: ignore[arg-type]
         self._withdrawal = VirtualForceWithdrawal(self.model, parking=self.constraints.parking)
         self._stop_si = self.si_params.stop_si
         self._resume_si = self._stop_si + self.config.resume_margin
@@ -266,9 +284,13 @@ class GPTally:
             return
         self._started = True
         self.governor.start()
-        self.log.add(now, "start", gpt_factor=self.gpt_factor,
-                     floor_enabled=self.governor.floor_enabled,
-                     rate=self.config.rate)
+        self.log.add(
+            now,
+            "start",
+            gpt_factor=self.gpt_factor,
+            floor_enabled=self.governor.floor_enabled,
+            rate=self.config.rate,
+        )
 
     def metrics(self) -> RunMetrics:
         """The running metrics so far."""
@@ -293,8 +315,24 @@ class GPTally:
     def step(self, now: float) -> float:
         """One fast-loop cycle at ``now`` [s] (the loop's clock); returns the applied scale.
 
-        Never raises for bad data: an invalid state stops the arm.
+        Never raises: an invalid state, or any error inside the cycle, stops the arm (and is
+        logged as a ``watchdog`` event with reason ``fault``).
         """
+        try:
+            return self._cycle(now)
+        except Exception as error:  # the control loop stops the arm, it does not crash
+            try:
+                self.robot.stop()
+            finally:
+                self._trips += 1
+                self.log.add(
+                    now, "watchdog", reason="fault", error=f"{type(error).__name__}: {error}"[:200]
+                )
+                self._mode = _WATCHDOG
+                self._watchdog_reason = "fault"
+            return 0.0
+
+    def _cycle(self, now: float) -> float:
         if not self._started:
             self.start(now)
         cfg = self.config
@@ -342,12 +380,12 @@ class GPTally:
         cmd = self.task.command(ee, now)
         pair = self._engine.closest(q)
         if withdrawing:
-            wstep = self._withdrawal.step(q, pair.human_point, self._period,
-                                          robot_point=pair.robot_point)
+            wstep = self._withdrawal.step(
+                q, pair.human_point, self._period, robot_point=pair.robot_point
+            )
             if wstep.finished or now - self._withdraw_since > cfg.withdraw_max_s:
                 why = wstep.reason.value if wstep.reason is not None else "time_limit"
-                self.log.add(now, "act", action="withdraw_done", reason=why,
-                             stop_id=self._stop_id)
+                self.log.add(now, "act", action="withdraw_done", reason=why, stop_id=self._stop_id)
                 self._withdrawal.reset()
                 self._mode = _TASK
                 withdrawing = False
@@ -363,8 +401,9 @@ class GPTally:
             dq = qdot if qdot is not None else self._joint_velocity(q, v_nom)
             v_r = model.point_jacobian(q, pair.robot_capsule, pair.robot_point) @ dq
         v_h = pair.human_velocity
-        si = self._safety_index(pair.human_point, pair.robot_point,
-                                _ZERO3 if v_h is None else v_h, v_r, g)
+        si = self._safety_index(
+            pair.human_point, pair.robot_point, _ZERO3 if v_h is None else v_h, v_r, g
+        )
         n = pair.normal
         toward = float(v_r @ n)
         human_toward = None if v_h is None else -float(v_h @ n)
@@ -373,49 +412,72 @@ class GPTally:
             # Alg. 5 line 7: the withdrawal moves away; only the hard floor may restrict it
             decision = self.governor.decide(1.0, separation)
         else:
-            decision = self.governor.decide(float(speed_scale(si, params=self.si_params)),
-                                            separation)
+            decision = self.governor.decide(
+                float(speed_scale(si, params=self.si_params)), separation
+            )
         scale = decision.scale
-        limited = decision.limited_by
+        limited: str = decision.limited_by
 
         if self._mode == _TASK and si < self._stop_si:
-            self._enter_stop(now, cmd.action, cmd.objective, ee, pair.human_point, lang,
-                             pair.distance, pair.human_part)
+            self._enter_stop(
+                now,
+                cmd.action,
+                cmd.objective,
+                ee,
+                pair.human_point,
+                lang,
+                pair.distance,
+                pair.human_part,
+            )
         if self._mode == _STOPPED:
             if si >= self._resume_si:
                 self._resume(now)
             else:
                 scale = 0.0
                 limited = "stop"
-                self._while_stopped(now, cmd.action, cmd.objective, ee, pair.human_point,
-                                    lang, q)
+                self._while_stopped(now, cmd.action, cmd.objective, ee, pair.human_point, lang, q)
                 if self._mode == _WITHDRAWING:
                     scale = 0.0  # starts next cycle
 
         if self._mode == _WITHDRAWING and qdot is not None:
             robot.command_joint_velocity(qdot, scale)
-            ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
         else:
             robot.command_cartesian_velocity(v_nom, scale)
-            ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
+        ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
 
         if now >= self._next_world:
             self._next_world = now + cfg.world_period
             blocks = tuple(b.position for b in self.task.remaining_blocks())
-            self.language.post_world(WorldView(now, _point(ee), _point(pair.human_point),
-                                               si, blocks))
+            self.language.post_world(
+                WorldView(now, _point(ee), _point(pair.human_point), si, blocks)
+            )
         self.last_si = si
         self.last_scale = scale
         self.last_distance = pair.distance
         self.last_limited_by = limited
         self.last_human_part = pair.human_part
         self.last_ee_speed = ee_speed
-        self._account(now, si, 1.0 - si, pair.distance, ee_speed, scale, g,
-                      pair.human_part_index, _LIMIT[limited])
+        self._account(
+            now,
+            si,
+            1.0 - si,
+            pair.distance,
+            ee_speed,
+            scale,
+            g,
+            pair.human_part_index,
+            _LIMIT[limited],
+        )
         return scale
 
-    def _safety_index(self, human: NDArray[np.float64], robot: NDArray[np.float64],
-                      v_h: NDArray[np.float64], v_r: NDArray[np.float64], g: float) -> float:
+    def _safety_index(
+        self,
+        human: NDArray[np.float64],
+        robot: NDArray[np.float64],
+        v_h: NDArray[np.float64],
+        v_r: NDArray[np.float64],
+        g: float,
+    ) -> float:
         """:func:`gptally.safety_index.safety_index_or_stop` without its warning filter.
 
         GPT_f comes validated in [0, 2] from :class:`LanguageState`, so nothing can warn;
@@ -429,8 +491,18 @@ class GPTally:
             return 0.0
         return si
 
-    def _account(self, now: float, si: float, ds: float, distance: float, ee_speed: float,
-                 scale: float, g: float, part: int, limited: int) -> None:
+    def _account(
+        self,
+        now: float,
+        si: float,
+        ds: float,
+        distance: float,
+        ee_speed: float,
+        scale: float,
+        g: float,
+        part: int,
+        limited: int,
+    ) -> None:
         self._n += 1
         self._sum_speed += ee_speed
         if math.isfinite(distance):
@@ -442,8 +514,7 @@ class GPTally:
             self._floor_cycles += 1
         if now >= self._next_record:
             self._next_record = now + self.config.record_period - 1e-9
-            self.series.append(now, si, ds, distance, ee_speed, scale, g, part, limited,
-                               self._mode)
+            self.series.append(now, si, ds, distance, ee_speed, scale, g, part, limited, self._mode)
 
     def _trip(self, now: float, reason: str, g: float) -> float:
         self.robot.stop()
@@ -462,8 +533,9 @@ class GPTally:
         self._account(now, 0.0, 1.0, self.last_distance, 0.0, 0.0, g, -1, _LIMIT["watchdog"])
         return 0.0
 
-    def _nominal_velocity(self, target: NDArray[np.float64] | None, speed: float,
-                          ee: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _nominal_velocity(
+        self, target: NDArray[np.float64] | None, speed: float, ee: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         if target is None or speed <= 0.0:
             return _ZERO3
         error = target - ee
@@ -474,8 +546,9 @@ class GPTally:
         out: NDArray[np.float64] = error * (v / distance)
         return out
 
-    def _joint_velocity(self, q: NDArray[np.float64],
-                        v: NDArray[np.float64]) -> NDArray[np.float64]:
+    def _joint_velocity(
+        self, q: NDArray[np.float64], v: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """Damped least-squares joint velocity for the TCP linear velocity ``v``."""
         jac = self.model.tcp_jacobian(q)[:3]
         gram = jac @ jac.T
@@ -484,38 +557,70 @@ class GPTally:
         return out
 
     # ------------------------------------------------------------------ stop/decide/act
-    def _context(self, action: Any, objective: tuple[float, float, float],
-                 ee: NDArray[np.float64], human: NDArray[np.float64],
-                 lang: LanguageState, now: float) -> DecisionContext:
-        return DecisionContext(action=action, objective=objective, end_effector=_point(ee),
-                               closest_human=_point(human),
-                               blocks=self.task.remaining_blocks(),
-                               time_stopped_s=max(0.0, now - self._stop_since),
-                               condition=lang.condition)
+    def _context(
+        self,
+        action: Any,
+        objective: tuple[float, float, float],
+        ee: NDArray[np.float64],
+        human: NDArray[np.float64],
+        lang: LanguageState,
+        now: float,
+    ) -> DecisionContext:
+        return DecisionContext(
+            action=action,
+            objective=objective,
+            end_effector=_point(ee),
+            closest_human=_point(human),
+            blocks=self.task.remaining_blocks(),
+            time_stopped_s=max(0.0, now - self._stop_since),
+            condition=lang.condition,
+        )
 
-    def _enter_stop(self, now: float, action: Any, objective: tuple[float, float, float],
-                    ee: NDArray[np.float64], human: NDArray[np.float64],
-                    lang: LanguageState, distance: float, part: str) -> None:
+    def _enter_stop(
+        self,
+        now: float,
+        action: Any,
+        objective: tuple[float, float, float],
+        ee: NDArray[np.float64],
+        human: NDArray[np.float64],
+        lang: LanguageState,
+        distance: float,
+        part: str,
+    ) -> None:
         self._mode = _STOPPED
         self._stop_id += 1
         self._stops += 1
         self._stop_since = now
         self._stop_posted = now
-        self.log.add(now, "stop", stop_id=self._stop_id, gpt_factor=lang.gpt_factor,
-                     distance=round(distance, 4), human_part=part,
-                     action=str(action.value))
+        self.log.add(
+            now,
+            "stop",
+            stop_id=self._stop_id,
+            gpt_factor=lang.gpt_factor,
+            distance=round(distance, 4),
+            human_part=part,
+            action=str(action.value),
+        )
         context = self._context(action, objective, ee, human, lang, now)
         self.language.post_stop(StopRequest(self._stop_id, now, context))
 
     def _resume(self, now: float) -> None:
         self._mode = _TASK
         self.language.post_stop(None)
-        self.log.add(now, "resume", stop_id=self._stop_id,
-                     stopped_s=round(now - self._stop_since, 4))
+        self.log.add(
+            now, "resume", stop_id=self._stop_id, stopped_s=round(now - self._stop_since, 4)
+        )
 
-    def _while_stopped(self, now: float, action: Any, objective: tuple[float, float, float],
-                       ee: NDArray[np.float64], human: NDArray[np.float64],
-                       lang: LanguageState, q: NDArray[np.float64]) -> None:
+    def _while_stopped(
+        self,
+        now: float,
+        action: Any,
+        objective: tuple[float, float, float],
+        ee: NDArray[np.float64],
+        human: NDArray[np.float64],
+        lang: LanguageState,
+        q: NDArray[np.float64],
+    ) -> None:
         if now - self._stop_posted >= self.config.stop_refresh:
             self._stop_posted = now
             context = self._context(action, objective, ee, human, lang, now)
@@ -541,24 +646,45 @@ class GPTally:
             self._withdrawals += 1
             self._mode = _WITHDRAWING
             self.language.post_stop(None)
-            self.log.add(now, "act", action="withdraw", stop_id=self._stop_id,
-                         parking=list(self._withdrawal.parking))
+            self.log.add(
+                now,
+                "act",
+                action="withdraw",
+                stop_id=self._stop_id,
+                parking=list(self._withdrawal.parking),
+            )
         elif decision is Decision.CHANGE_OBJECTIVE:
             blocks = self.task.remaining_blocks()
             if not blocks:
-                self.log.add(now, "fallback", rule="change_objective",
-                             reason="no other block left; waiting", stop_id=self._stop_id)
+                self.log.add(
+                    now,
+                    "fallback",
+                    rule="change_objective",
+                    reason="no other block left; waiting",
+                    stop_id=self._stop_id,
+                )
                 return
             best = min(blocks, key=lambda b: math.dist(b.position, _point(ee)))
             if self.task.change_objective(best):
                 self._changes += 1
                 self._mode = _TASK
                 self.language.post_stop(None)
-                self.log.add(now, "act", action="change_objective", block=best.name,
-                             position=list(best.position), stop_id=self._stop_id)
+                self.log.add(
+                    now,
+                    "act",
+                    action="change_objective",
+                    block=best.name,
+                    position=list(best.position),
+                    stop_id=self._stop_id,
+                )
             else:
-                self.log.add(now, "fallback", rule="change_objective",
-                             reason="the task refused the block", stop_id=self._stop_id)
+                self.log.add(
+                    now,
+                    "fallback",
+                    rule="change_objective",
+                    reason="the task refused the block",
+                    stop_id=self._stop_id,
+                )
 
     def _apply_objective_request(self, now: float, ee: NDArray[np.float64]) -> None:
         position, version = self.language.objective_request
@@ -568,11 +694,13 @@ class GPTally:
         for block in self.task.remaining_blocks():
             if math.dist(block.position, position) < 1e-6:
                 accepted = self.task.change_objective(block)
-                self.log.add(now, "act", action="objective_request", block=block.name,
-                             accepted=accepted)
+                self.log.add(
+                    now, "act", action="objective_request", block=block.name, accepted=accepted
+                )
                 return
-        self.log.add(now, "fallback", rule="objective_request",
-                     reason="the block is no longer on the table")
+        self.log.add(
+            now, "fallback", rule="objective_request", reason="the block is no longer on the table"
+        )
 
     # ------------------------------------------------------------------ real time
     def run_realtime(
@@ -609,8 +737,7 @@ class GPTally:
                 if spent > budget:
                     self.robot.stop()
                     self._trips += 1
-                    self.log.add(now, "watchdog", reason="cycle_overrun",
-                                 spent_s=round(spent, 6))
+                    self.log.add(now, "watchdog", reason="cycle_overrun", spent_s=round(spent, 6))
                 next_time += self._period
                 delay = next_time - clock()
                 if delay > 0:

@@ -117,8 +117,11 @@ class EventLog:
 
     def __getstate__(self) -> dict[str, Any]:
         with self._lock:
-            return {"events": list(self._events), "maxlen": self._events.maxlen,
-                    "counts": dict(self._counts)}
+            return {
+                "events": list(self._events),
+                "maxlen": self._events.maxlen,
+                "counts": dict(self._counts),
+            }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self._events = deque(state["events"], maxlen=state["maxlen"])
@@ -214,8 +217,12 @@ class TimeSeries:
     def array(self) -> NDArray[np.float64]:
         """The kept rows in time order, shape ``(n, len(COLUMNS))`` (a copy)."""
         if self._count < self.capacity:
-            return self._data[: self._count].copy()
-        return np.concatenate((self._data[self._next :], self._data[: self._next]))
+            kept: NDArray[np.float64] = self._data[: self._count].copy()
+            return kept
+        ordered: NDArray[np.float64] = np.concatenate(
+            (self._data[self._next :], self._data[: self._next])
+        )
+        return ordered
 
     def column(self, name: str) -> NDArray[np.float64]:
         """One column in time order (a copy)."""
