@@ -426,3 +426,27 @@ def test_cycle_with_context_rules_stops_waiting_after_five_seconds() -> None:
         event = cycle.tick(ctx.with_time_stopped(t), t)
         decisions.append(None if event is None else event.decision)
     assert decisions == [W, None, W, None, W, None, D, None, None]
+
+
+def test_bad_reference_is_reported_before_the_decider_is_asked() -> None:
+    decider = _Scripted([W] * 100)
+    suite = Suite(
+        "mixed",
+        (
+            SuiteEntry("Always wait!", "Otherwise always wait.", "ok"),
+            SuiteEntry("Wait a bit", "wait a bit", "bad"),
+        ),
+    )
+    with pytest.raises(ConfigError, match="'mixed', condition bad"):
+        evaluate_decider(decider, suite)
+    assert decider.calls == 0  # no model paid for a suite that cannot be scored
+
+
+def test_no_answers_are_explained() -> None:
+    suite = Suite("one", (SuiteEntry("Always wait!", "Otherwise always wait.", "w"),))
+    report = evaluate_decider(_Always(None), suite)
+    condition = report.suites[0].conditions[0]
+    assert condition.no_answer == 24 and condition.no_answer_reason == "no reason given"
+    assert report.notes and report.notes[0].startswith("24 of 24 decisions gave no answer")
+    assert report.to_dict()["notes"] == list(report.notes)
+    assert evaluate_decider(_Always(W), suite).notes == ()

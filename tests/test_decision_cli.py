@@ -91,3 +91,17 @@ def test_other_eval_commands_can_attach(capsys: pytest.CaptureFixture[str]) -> N
         eval_decision._EVAL_COMMANDS.pop("test-attached")
     with pytest.raises(SystemExit):
         build_parser().parse_args(["eval", "test-attached"])
+
+
+def test_eval_decision_says_why_a_replay_gives_no_answer(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    empty = tmp_path / "empty.jsonl"
+    empty.write_text("# no recorded answers\n")
+    args = ["eval", "decision", "--suite", "paraphrasing", "--decider", "llm"]
+    assert main([*args, "--llm", f"replay:{empty}", "--json"]) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    first = out["suites"]["paraphrasing"]["conditions"][0]
+    assert first["no_answer"] == 24 and "ReplayMissError" in first["no_answer_reason"]
+    assert "warning" in captured.err and "ReplayMissError" in captured.err

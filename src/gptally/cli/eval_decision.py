@@ -148,6 +148,8 @@ def run_decision(args: argparse.Namespace) -> int:
         decider = PolicyDecider(llm)
     suites = args.suite or list(BUILTIN_SUITES)
     report = evaluate_decider(decider, suites)
+    for note in report.notes:  # e.g. a replay transcript without these requests
+        print(f"gptally eval decision: warning: {note}", file=sys.stderr)
     if args.json:
         out = report.to_dict()
         out["llm"] = getattr(args, "llm", "offline")

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import statistics
+from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -142,6 +143,8 @@ class ConditionReport:
         policy: the compiled policy in words (policy deciders; "" otherwise).
         findings: ``"kind: message"`` for what the system would tell the user (policy
             deciders).
+        no_answer_reason: the most common reason a state got no answer (e.g. the model
+            could not be reached, a replay transcript has no such request), "" if none.
     """
 
     id: str
@@ -159,6 +162,7 @@ class ConditionReport:
     tokens: int | None
     policy: str = ""
     findings: tuple[str, ...] = ()
+    no_answer_reason: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dictionary."""
@@ -214,6 +218,7 @@ class EvaluationReport:
         """A JSON-ready dictionary (``--json`` output of ``gptally eval decision``)."""
         return {
             "decider": self.decider,
+            "notes": list(self.notes),
             "overall": {
                 "balanced_accuracy": self.balanced_accuracy,
                 "pooled_balanced_accuracy": self.pooled_balanced_accuracy,
@@ -230,10 +235,28 @@ def _tokens(outcomes: Iterable[DecisionOutcome]) -> int | None:
     return sum(known) if known else None
 
 
+def _no_answer_reason(outcomes: Iterable[DecisionOutcome]) -> str:
+    reasons = Counter(o.reason or "no reason given" for o in outcomes if o.decision is None)
+    return reasons.most_common(1)[0][0] if reasons else ""
+
+
+def _labels(
+    suite: Suite, entry: SuiteEntry, index: int, states: Sequence[DecisionState]
+) -> list[Decision]:
+    try:
+        return list(reference_labels(entry.reference, states))
+    except ConfigError as error:
+        raise ConfigError(
+            f"suite {suite.name!r}, condition {entry.id or index + 1}: {error}"
+        ) from error
+
+
 def _evaluate_entry(
-    decider: Decider, entry: SuiteEntry, states: Sequence[DecisionState]
+    decider: Decider,
+    entry: SuiteEntry,
+    states: Sequence[DecisionState],
+    labels: list[Decision],
 ) -> tuple[ConditionReport, list[DecisionOutcome], list[Decision]]:
-    labels = list(reference_labels(entry.reference, states))
     decider.prepare(entry.condition)
     outcomes = [decider.decide(s.context.with_condition(entry.condition)) for s in states]
     predictions = [o.decision for o in outcomes]
@@ -260,6 +283,7 @@ def _evaluate_entry(
         tokens=_tokens(outcomes),
         policy=policy,
         findings=findings,
+        no_answer_reason=_no_answer_reason(outcomes),
     )
     return report, outcomes, labels
 
@@ -282,18 +306,22 @@ def evaluate_decider(
     states = tuple(states) if states is not None else decision_states()
     suites = [suite] if isinstance(suite, (Suite, str)) else list(suite)
     loaded = [s if isinstance(s, Suite) else load_suite(s) for s in suites]
+    # every reference is labelled before the decider is asked anything (a model costs money)
+    all_entry_labels = [
+        [_labels(s, entry, i, states) for i, entry in enumerate(s.entries)] for s in loaded
+    ]
     suite_reports: list[SuiteReport] = []
     all_outcomes: list[DecisionOutcome] = []
     all_predictions: list[Decision | None] = []
     all_labels: list[Decision] = []
     per_condition: list[float] = []
-    for s in loaded:
+    for s, entry_labels in zip(loaded, all_entry_labels, strict=True):
         reports: list[ConditionReport] = []
         outcomes: list[DecisionOutcome] = []
         predictions: list[Decision | None] = []
         labels: list[Decision] = []
-        for entry in s.entries:
-            report, out, lab = _evaluate_entry(decider, entry, states)
+        for entry, entry_label in zip(s.entries, entry_labels, strict=True):
+            report, out, lab = _evaluate_entry(decider, entry, states, entry_label)
             reports.append(report)
             outcomes += out
             predictions += [o.decision for o in out]
@@ -313,6 +341,13 @@ def evaluate_decider(
         all_outcomes += outcomes
         all_predictions += predictions
         all_labels += labels
+    missing = sum(1 for p in all_predictions if p is None)
+    notes: tuple[str, ...] = ()
+    if missing:
+        notes = (
+            f"{missing} of {len(all_predictions)} decisions gave no answer (counted as wrong); "
+            f"most common reason: {_no_answer_reason(all_outcomes)}",
+        )
     return EvaluationReport(
         decider=decider.kind,
         suites=tuple(suite_reports),
@@ -320,4 +355,5 @@ def evaluate_decider(
         pooled_balanced_accuracy=balanced_accuracy(all_predictions, all_labels),
         median_latency_s=statistics.median(o.latency_s for o in all_outcomes),
         tokens=_tokens(all_outcomes),
+        notes=notes,
     )
