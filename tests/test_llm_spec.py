@@ -15,7 +15,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from _server import LoopbackServer, Reply, chat_completion
-from gptally.errors import BackendNotInstalledError, ConfigError, GptallyError, LLMError
+from gptally.errors import (
+    BackendNotInstalledError,
+    ConfigError,
+    GptallyError,
+    LLMError,
+    ParameterError,
+)
 from gptally.llm import (
     LLM,
     ChatMessage,
@@ -114,8 +120,14 @@ def test_cli_flags_are_shared(llm_server: LoopbackServer) -> None:
     args = parser.parse_args(["--llm", "openai:m", "--base-url", llm_server.url])
     llm = llm_from_args(args)
     assert isinstance(llm, OpenAICompatibleLLM) and llm.base_url == llm_server.url
+    assert llm.timeout_s == 30.0
     llm.close()
     assert "--llm SPEC" in parser.format_help()
+    timed = llm_from_args(parser.parse_args(["--llm", "openai:m", "--llm-timeout", "0.5"]))
+    assert isinstance(timed, OpenAICompatibleLLM) and timed.timeout_s == 0.5
+    timed.close()
+    with pytest.raises(ParameterError):
+        llm_from_args(parser.parse_args(["--llm", "openai:m", "--llm-timeout", "0"]))
 
 
 def test_registered_kinds_extend_the_specs(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -172,7 +172,7 @@ register_llm_spec("local", _local)
 
 
 def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--llm SPEC`` (default ``offline``) and ``--base-url URL`` to ``parser``."""
+    """Add ``--llm SPEC`` (default ``offline``), ``--base-url URL`` and ``--llm-timeout S``."""
     parser.add_argument(
         "--llm",
         metavar="SPEC",
@@ -186,8 +186,20 @@ def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
         help="OpenAI-compatible server URL including /v1 for --llm openai:MODEL "
         "(default: $GPTALLY_BASE_URL, $OPENAI_BASE_URL, then https://api.openai.com/v1)",
     )
+    parser.add_argument(
+        "--llm-timeout",
+        metavar="S",
+        type=float,
+        default=None,
+        help="time allowed for one model request attempt for --llm openai:MODEL, in "
+        "seconds; 2 retries follow a failed attempt (default: 30)",
+    )
 
 
 def llm_from_args(args: argparse.Namespace) -> LLM | None:
     """The backend named by parsed :func:`add_llm_arguments` flags (None = offline)."""
-    return llm_from_spec(getattr(args, "llm", OFFLINE), base_url=getattr(args, "base_url", None))
+    return llm_from_spec(
+        getattr(args, "llm", OFFLINE),
+        base_url=getattr(args, "base_url", None),
+        timeout_s=getattr(args, "llm_timeout", None),
+    )
