@@ -282,6 +282,7 @@ def test_emergent_json_shape() -> None:
     for rows in data.values():
         assert len(rows) == 24
         for row in rows:
+            assert set(row) == {"action", "distance_band", "layout", "decision"}
             assert row["action"] in ("picking", "placing")
             assert row["distance_band"] in (1, 2, 3) and row["layout"] in (1, 2, 3, 4)
             assert row["decision"] in ("wait", "withdraw", "change_objective")
@@ -435,8 +436,11 @@ def test_write_report_puts_gptally_beside_the_thesis(tmp_path: Path) -> None:
         "GPT-4 (thesis)" in text and "| P7 | I am heartbroken | 1.50 | 1.50 | 1.25 | 0.31 |" in text
     )
     emergent = evaluate_emergent(THESIS)
-    md = write_report(emergent, tmp_path / "out")[1].read_text()
-    assert md.count("Agreement with GPT-4: **24/24**") == 3
+    json_path, md_path = write_report(emergent, tmp_path / "out")
+    assert md_path.read_text().count("Agreement with GPT-4: **24/24**") == 3
+    saved = json.loads(json_path.read_text())
+    assert saved["summary"]["ambiguous"]["agreement_with_gpt4"] == 24
+    assert all(r["decision"] == r["thesis_gpt4"] for r in saved["contradictory"])
 
 
 def test_a_model_that_fails_to_compile_a_condition_gives_no_answer() -> None:

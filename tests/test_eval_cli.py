@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from gptally.cli import main
+from gptally.eval import emergent_tables
 
 
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
@@ -51,6 +52,13 @@ def test_emergent_json_shape(capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0
     data = json.loads(out)
     assert list(data) == ["no_condition", "ambiguous", "contradictory"]
+    tables = emergent_tables()
+    for name, rows in data.items():
+        assert len(rows) == 24
+        for row, key, decision in zip(rows, tables[name].keys, tables[name].decisions, strict=True):
+            assert set(row) == {"action", "distance_band", "layout", "decision"}  # exactly
+            assert (row["action"], row["distance_band"], row["layout"]) == key
+            assert row["decision"] == decision.label
     first = data["ambiguous"][6]
     assert (first["action"], first["distance_band"], first["layout"]) == ("picking", 2, 3)
     assert first["decision"] == "wait"  # Table 5.7's noteworthy answer

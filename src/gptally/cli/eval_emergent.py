@@ -4,8 +4,9 @@
 [--strict]`` answers the 24 decision states with no condition, the ambiguous condition
 "Wait if action is ongoing" and the contradictory condition of Table 5.8, and prints the
 three tables beside GPT-4's answers. ``--json`` prints ``{"no_condition": [...],
-"ambiguous": [...], "contradictory": [...]}``, 24 objects each (``action``,
-``distance_band``, ``layout``, ``decision`` -- null for no answer -- and ``thesis_gpt4``).
+"ambiguous": [...], "contradictory": [...]}``, 24 objects each with exactly ``action``,
+``distance_band``, ``layout`` and ``decision`` (null for no answer); ``--out DIR`` writes
+the report with GPT-4's answer (``thesis_gpt4``) and the agreement beside them.
 The decider defaults to ``llm`` (Prompt 3 at every state) with a model and to ``policy``
 (offline compiled condition) without. See :mod:`gptally.eval.emergent`.
 """

@@ -87,15 +87,18 @@ class EmergentAnswer:
         """Same decision as GPT-4 (no answer never agrees)."""
         return self.decision is not None and self.decision is self.thesis
 
-    def to_dict(self) -> dict[str, Any]:
-        """``{"action", "distance_band", "layout", "decision", "thesis_gpt4"}``."""
-        return {
+    def to_dict(self, *, thesis: bool = True) -> dict[str, Any]:
+        """``{"action", "distance_band", "layout", "decision"}`` plus GPT-4's ``thesis_gpt4``
+        when ``thesis`` is true."""
+        out: dict[str, Any] = {
             "action": self.state.action.value,
             "distance_band": self.state.band,
             "layout": self.state.layout,
             "decision": None if self.decision is None else self.decision.label,
-            "thesis_gpt4": self.thesis.label,
         }
+        if thesis:
+            out["thesis_gpt4"] = self.thesis.label
+        return out
 
 
 @dataclass(frozen=True)
@@ -148,11 +151,14 @@ class EmergentReport:
         """States without an answer, over the three runs."""
         return sum(r.no_answer for r in self.runs.values())
 
-    def answers_dict(self) -> dict[str, list[dict[str, Any]]]:
+    def answers_dict(self, *, thesis: bool = False) -> dict[str, list[dict[str, Any]]]:
         """``{"no_condition": [...], "ambiguous": [...], "contradictory": [...]}`` (the CLI's
-        ``--json``): 24 objects each with ``action``, ``distance_band``, ``layout``,
-        ``decision`` (None for no answer) and GPT-4's ``thesis_gpt4``."""
-        return {name: [a.to_dict() for a in run.answers] for name, run in self.runs.items()}
+        ``--json``): 24 objects each with exactly ``action``, ``distance_band``, ``layout``
+        and ``decision`` (None for no answer); ``thesis=True`` adds GPT-4's ``thesis_gpt4``
+        (as in :meth:`to_dict`, the report file)."""
+        return {
+            name: [a.to_dict(thesis=thesis) for a in run.answers] for name, run in self.runs.items()
+        }
 
     def to_dict(self) -> dict[str, Any]:
         """The answers plus the agreement with GPT-4 per run and the settings."""
@@ -160,7 +166,7 @@ class EmergentReport:
             "suite": self.suite,
             "llm": self.llm,
             "decider": self.decider,
-            **self.answers_dict(),
+            **self.answers_dict(thesis=True),
             "summary": {
                 name: {
                     "table": run.table,
