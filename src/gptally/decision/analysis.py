@@ -43,7 +43,9 @@ class Finding:
         message: a sentence the system can say to the user.
         clauses: the user's clauses involved.
         region: the states concerned, in words.
-        resolution: what the arm will do there (None when it depends on the state).
+        resolution: the decision the policy takes there (None when it depends on the
+            state). For ``infeasible`` it is CHANGE_OBJECTIVE, the user's demand, which
+            Eq. 3.12 then turns into staying where the arm is (no block to go to).
     """
 
     kind: FindingKind
