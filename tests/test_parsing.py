@@ -70,6 +70,8 @@ def test_integer_choices(text: str, allowed: set[int] | range, expected: int) ->
         ("[NaN]", GPT),
         ("[inf]", GPT),
         ("[1e999]", GPT),
+        ("[1.5] or [nan]", GPT),
+        ("[0.5]\n[inf]", GPT),
         ("[4]", DECISIONS),
         ("[1.5]", DECISIONS),
         ("[0]", ROUTES),

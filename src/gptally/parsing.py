@@ -157,11 +157,12 @@ def parse_choice(text: str, allowed: Interval | Collection[int]) -> float | int:
     """
     raw = _check_text(text)
     normal = _normalise(raw)
-    tokens = [m.group(1) for g in _GROUP.finditer(normal) if (m := _CHOICE_BODY.match(g.group(1)))]
+    groups = [g.group(1) for g in _GROUP.finditer(normal)]
+    if any(_NON_FINITE.search(group) for group in groups):
+        # "[nan]" alone is no number; beside another answer it is a second, different one
+        raise ParseError(raw, "the answer is not a finite number")
+    tokens = [m.group(1) for group in groups if (m := _CHOICE_BODY.match(group))]
     if not tokens:
-        for group in _GROUP.finditer(normal):
-            if _NON_FINITE.search(group.group(1)):
-                raise ParseError(raw, "the answer is not a finite number")
         bare = _BARE.match(normal)
         if bare is None:
             raise ParseError(raw, "no [x] answer found")
