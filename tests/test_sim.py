@@ -340,7 +340,7 @@ def test_change_objective_only_while_going_for_a_block() -> None:
     assert cmd.objective == other.position
     assert layout.robot_cubes[0] in [b.position for b in task.remaining_blocks()]
     # carry the cube: now it is placing, and the objective cannot change
-    ee = np.array(other.position[:2] + (layout.grasp_height,))
+    ee = np.array((*other.position[:2], layout.grasp_height))
     for k in range(200):
         task.command(ee, 1.0 + k * 0.01)
     assert task.command(ee, 5.0).action.value == "placing"
@@ -351,7 +351,7 @@ def test_handover_needs_the_gripper_held_within_the_handover_distance() -> None:
     layout = get_layout(3)
     task = StackingTask(layout)
     palm = np.array(task.palm())
-    far = palm + [0.0, 0.0, layout.handover_height + 0.2]
+    far = [*palm, 0.0, 0.0, layout.handover_height + 0.2]
     # go through the pick
     ee = np.array([*layout.robot_cubes[0][:2], layout.travel_height])
     t = 0.0

@@ -70,9 +70,9 @@ def _avatar(offset=(0.0, 0.0, 0.0), velocity=(0.0, 0.0, 0.0)) -> HumanAvatar:
     return HumanAvatar.from_keypoints(_pose(offset), velocities=vel)
 
 
-def _system(avatar: HumanAvatar | None, target=(0.45, 0.30, 0.22), **kwargs) -> tuple[
-    GPTally, SimulatedArm, AvatarFeed, LineTask
-]:
+def _system(
+    avatar: HumanAvatar | None, target=(0.45, 0.30, 0.22), **kwargs
+) -> tuple[GPTally, SimulatedArm, AvatarFeed, LineTask]:
     arm = SimulatedArm(MODEL, q0=START_Q)
     feed = AvatarFeed()
     if avatar is not None:
@@ -82,9 +82,15 @@ def _system(avatar: HumanAvatar | None, target=(0.45, 0.30, 0.22), **kwargs) -> 
     return system, arm, feed, task
 
 
-def _run(system: GPTally, arm: SimulatedArm, feed: AvatarFeed, seconds: float,
-         avatar: HumanAvatar | None = None, slow_every: int = 50) -> None:
-    steps = int(round(seconds * 500))
+def _run(
+    system: GPTally,
+    arm: SimulatedArm,
+    feed: AvatarFeed,
+    seconds: float,
+    avatar: HumanAvatar | None = None,
+    slow_every: int = 50,
+) -> None:
+    steps = round(seconds * 500)
     for k in range(steps):
         t = k * 0.002
         if avatar is not None and k % 16 == 0:
@@ -128,7 +134,7 @@ def test_person_in_the_way_stops_the_arm_and_asks_for_a_decision() -> None:
 
 def test_wait_is_decided_again_after_2_s() -> None:
     avatar = _avatar(offset=(-0.55, 0.05, 0.15))
-    system, arm, feed, task = _system(avatar, target=(0.27, 0.30, 0.22))
+    system, arm, feed, _task = _system(avatar, target=(0.27, 0.30, 0.22))
     _run(system, arm, feed, 4.7, avatar)
     decisions = system.log.of_kind("decision")
     assert [d.data["redecision"] for d in decisions[:3]] == [False, True, True]
@@ -138,8 +144,7 @@ def test_wait_is_decided_again_after_2_s() -> None:
 
 def test_withdraw_decision_runs_alg5_and_then_resumes() -> None:
     avatar = _avatar(offset=(-0.55, 0.05, 0.15))
-    system, arm, feed, _ = _system(avatar, target=(0.6, 0.30, 0.22),
-                                   decider=ContextRulesDecider())
+    system, arm, feed, _ = _system(avatar, target=(0.6, 0.30, 0.22), decider=ContextRulesDecider())
     _run(system, arm, feed, 1.0, avatar)
     acts = [e.data["action"] for e in system.log.of_kind("act")]
     assert "withdraw" in acts
@@ -153,8 +158,9 @@ def test_withdraw_decision_runs_alg5_and_then_resumes() -> None:
 
 def test_change_objective_switches_to_the_closest_other_block() -> None:
     avatar = _avatar(offset=(-0.55, 0.05, 0.15))
-    system, arm, feed, task = _system(avatar, target=(0.6, 0.30, 0.22),
-                                      decider=ContextRulesDecider())
+    system, arm, feed, task = _system(
+        avatar, target=(0.6, 0.30, 0.22), decider=ContextRulesDecider()
+    )
     task.blocks = (Block("box1", (0.30, 0.32, 0.025)), Block("box2", (0.1, 0.5, 0.025)))
     _run(system, arm, feed, 0.8, avatar)
     assert task.changed and task.changed[0].name == "box1"
@@ -186,9 +192,14 @@ def test_commanded_speed_never_exceeds_si_or_the_floor(offset, velocity, gpt) ->
         pair = system._engine.closest(q)
         ee = MODEL.tcp_position(q)
         v_nom = system._nominal_velocity(system.task.command(ee, t).target, 0.1, ee)
-        v_r = v_nom if pair.robot_capsule in (5, 6) else (
-            MODEL.point_jacobian(q, pair.robot_capsule, pair.robot_point)
-            @ system._joint_velocity(q, v_nom))
+        v_r = (
+            v_nom
+            if pair.robot_capsule in (5, 6)
+            else (
+                MODEL.point_jacobian(q, pair.robot_capsule, pair.robot_point)
+                @ system._joint_velocity(q, v_nom)
+            )
+        )
         v_h = pair.human_velocity
         si = safety_index(pair.human_point, pair.robot_point, v_h, v_r, gpt_factor=gpt)
         assert scale <= speed_scale(si) + 1e-12
@@ -220,7 +231,7 @@ def test_stale_perception_stops_the_arm_and_recovers() -> None:
 
 
 def test_no_human_and_overrun_stop_the_arm() -> None:
-    system, arm, feed, _ = _system(None)
+    system, _arm, feed, _ = _system(None)
     assert system.step(0.0) == 0.0
     assert system.log.of_kind("watchdog")[0].data["reason"] == "no_human"
     feed.publish(_avatar(), 0.0)
@@ -233,7 +244,7 @@ def test_no_human_and_overrun_stop_the_arm() -> None:
 
 
 def test_untrustworthy_snapshot_stops_the_arm() -> None:
-    system, arm, feed, _ = _system(_avatar())
+    system, _arm, feed, _ = _system(_avatar())
     system.step(0.0)
     feed.publish(None, 0.002)
     assert system.step(0.002) == 0.0
@@ -245,7 +256,7 @@ def test_untrustworthy_snapshot_stops_the_arm() -> None:
 
 def test_said_fear_reaches_the_fast_loop_as_a_new_gpt_factor() -> None:
     avatar = _avatar()
-    system, arm, feed, _ = _system(avatar)
+    system, _arm, _feed, _ = _system(avatar)
     before = system.language.state
     system.say("I am very afraid of robots")
     assert system.gpt_factor == before.gpt_factor  # nothing until the slow loop runs
@@ -305,15 +316,20 @@ def test_run_realtime_runs_both_loops_and_stops_the_arm() -> None:
             self.publish(avatar, time.monotonic())
             return super().snapshot()
 
-    system = GPTally(arm, Feed(), LineTask((0.45, 0.30, 0.22)), model=MODEL,
-                     config=SystemConfig(max_cycle_gap=1.0))
+    system = GPTally(
+        arm,
+        Feed(),
+        LineTask((0.45, 0.30, 0.22)),
+        model=MODEL,
+        config=SystemConfig(max_cycle_gap=1.0),
+    )
     metrics = system.run_realtime(0.05, overrun_budget=1.0)
     assert metrics.cycles > 5
     assert arm.mode == "idle"
 
 
 def test_floor_disabled_must_be_explicit_and_warns(caplog: pytest.LogCaptureFixture) -> None:
-    system, arm, feed, _ = _system(_avatar(), governor=SpeedGovernor(floor_enabled=False))
+    system, _arm, _feed, _ = _system(_avatar(), governor=SpeedGovernor(floor_enabled=False))
     with caplog.at_level("WARNING", logger="gptally.ssm"):
         system.step(0.0)
     assert "DISABLED" in caplog.text
@@ -347,8 +363,9 @@ def test_time_series_ring_buffer_keeps_the_latest_rows_in_order() -> None:
 def test_time_series_round_trip(tmp_path: Path, suffix: str) -> None:
     series = TimeSeries(capacity=10)
     for k in range(7):
-        series.append(k * 0.02, 0.9 - k * 0.1, 0.1 + k * 0.1, 0.5, 0.05, 0.7, 1.5, k % 8, k % 3,
-                      k % 2)
+        series.append(
+            k * 0.02, 0.9 - k * 0.1, 0.1 + k * 0.1, 0.5, 0.05, 0.7, 1.5, k % 8, k % 3, k % 2
+        )
     path = tmp_path / f"series{suffix}"
     series.save(path)
     loaded = TimeSeries.load(path)

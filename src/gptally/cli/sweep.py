@@ -33,20 +33,45 @@ def register(subparsers: Any) -> None:
         description="Run every layout of Fig. 4.3 with every GPT_f in parallel and print "
         "gptally's results beside the thesis's published values.",
     )
-    parser.add_argument("--layouts", type=int, nargs="+", default=[1, 2, 3], metavar="N",
-                        help="layouts to run (default 1 2 3)")
-    parser.add_argument("--gpt-factors", type=float, nargs="+",
-                        default=list(DEFAULT_GPT_FACTORS), metavar="F",
-                        help="GPT_f values (default 0.5 1.0 1.5)")
+    parser.add_argument(
+        "--layouts",
+        type=int,
+        nargs="+",
+        default=[1, 2, 3],
+        metavar="N",
+        help="layouts to run (default 1 2 3)",
+    )
+    parser.add_argument(
+        "--gpt-factors",
+        type=float,
+        nargs="+",
+        default=list(DEFAULT_GPT_FACTORS),
+        metavar="F",
+        help="GPT_f values (default 0.5 1.0 1.5)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of every run (default 0)")
-    parser.add_argument("--jobs", type=int, default=None,
-                        help="worker processes (default: every core)")
-    parser.add_argument("--decider", choices=("wait", "policy", "context"), default="wait",
-                        help="what the stopped arm does (default wait, as in Section 5.1)")
-    parser.add_argument("--max-time", type=float, default=240.0, metavar="S",
-                        help="simulated time limit per run [s] (default 240)")
-    parser.add_argument("--out", metavar="DIR", default=None,
-                        help="write layout<N>.png (Figs. 5.2-5.5) and sweep.md here")
+    parser.add_argument(
+        "--jobs", type=int, default=None, help="worker processes (default: every core)"
+    )
+    parser.add_argument(
+        "--decider",
+        choices=("wait", "policy", "context"),
+        default="wait",
+        help="what the stopped arm does (default wait, as in Section 5.1)",
+    )
+    parser.add_argument(
+        "--max-time",
+        type=float,
+        default=240.0,
+        metavar="S",
+        help="simulated time limit per run [s] (default 240)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        default=None,
+        help="write layout<N>.png (Figs. 5.2-5.5) and sweep.md here",
+    )
     parser.add_argument("--no-plots", action="store_true", help="do not draw the figures")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(func=run)
@@ -93,9 +118,15 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"cannot create {str(out_dir)!r}: {error}") from error
     progress = _Progress(sys.stderr.isatty() or not args.json)
     start = time.perf_counter()
-    results = run_sweep(args.layouts, factors, seed=args.seed, decider=args.decider,
-                        jobs=args.jobs, config=SimulationConfig(max_time_s=args.max_time),
-                        progress=progress)
+    results = run_sweep(
+        args.layouts,
+        factors,
+        seed=args.seed,
+        decider=args.decider,
+        jobs=args.jobs,
+        config=SimulationConfig(max_time_s=args.max_time),
+        progress=progress,
+    )
     wall = time.perf_counter() - start
     table = sweep_table(results)
     figures: list[str] = []
@@ -114,14 +145,22 @@ def run(args: argparse.Namespace) -> int:
         for r in results:
             row = r.as_dict()
             ref = thesis_result(r.layout, r.gpt_factor)
-            row["thesis"] = None if ref is None else {
-                "time_s": ref.time_s, "completed": ref.completed,
-                "avg_speed": ref.avg_speed, "avg_distance": ref.avg_distance,
-            }
+            row["thesis"] = (
+                None
+                if ref is None
+                else {
+                    "time_s": ref.time_s,
+                    "completed": ref.completed,
+                    "avg_speed": ref.avg_speed,
+                    "avg_distance": ref.avg_distance,
+                }
+            )
             rows.append(row)
         print(json.dumps({"runs": rows, "wall_s": round(wall, 2), "figures": figures}))
         return 0
     print(table)
-    print(f"\n{len(results)} runs in {wall:.1f} s wall time"
-          + (f"; figures: {', '.join(figures)}" if figures else ""))
+    print(
+        f"\n{len(results)} runs in {wall:.1f} s wall time"
+        + (f"; figures: {', '.join(figures)}" if figures else "")
+    )
     return 0

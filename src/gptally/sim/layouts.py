@@ -1,30 +1,45 @@
 """The three layouts of the safety-evaluation experiment (Section 4.3, Fig. 4.3), in one place.
 
-Robot base frame, metres: the table top is ``z = 0``, the user sits across the table at
-about ``x = 0.9`` (shoulders) facing the robot along ``-x``; the user's right is ``+y``.
-Cubes have 5 cm edges; positions are cube centres on the table.
+Robot base frame, metres: the table top is ``z = 0``; the user sits across the table facing
+the robot along ``-x`` (shoulders at ``x = 1.28``, hands resting at ``x = 1.10``); the
+user's right is ``+y``. Cubes have 5 cm edges; positions are cube centres on the table.
 
 * **Layout 1** (non-challenging): the robot's cubes lie on its side (``+y``, the user's
-  right), the user's on the other side (``-y``); each stacks on its own side. One cube of
-  each lies near the centre line, where the two reach toward each other briefly.
+  right), the user's on the other side (``-y``); each stacks on its own side. The cubes
+  nearest the centre line are picked at the same time by both (Alg. 3 keeps them in step),
+  which is where they reach toward each other.
 * **Layout 2** (moderate): every cube lies in the centre of the table; the user reaches
-  into the centre from both sides, the robot stacks on ``+y``, the user on ``-y``.
+  into the centre with both hands, the robot stacks on ``+y``, the user on ``-y``.
 * **Layout 3** (challenging): the robot hands its cubes into the user's still right hand,
-  placed forward on the table in front of the user (Alg. 4).
+  placed forward on the table (Alg. 4).
 
-What the thesis gives is qualitative (Fig. 4.3); the numbers below are gptally's, chosen so
-that the experiment reproduces the thesis's findings (Tables 5.2-5.4) with the Safety Index
-defaults of ``docs/safety_index.md`` (which are not tuned here):
+The thesis describes the layouts only qualitatively (Fig. 4.3). The numbers are gptally's,
+chosen so that the simulation reproduces the thesis's findings (Tables 5.2-5.4) with the
+Safety Index defaults of ``docs/safety_index.md`` left untouched. Why these numbers:
 
-* the user's cubes are close enough to the robot's path that the user's hand comes within
-  the 0.4-0.5 m at which GPT_f = 1.0 and 1.5 stop the arm, but not within the 0.24 m at
-  which GPT_f = 0.5 stops it, except in the central convergences;
-* in Layout 3 the cube is handed over when the gripper is held within
-  ``handover_distance`` = 0.32 m (surface to surface) of the hand: beyond where GPT_f = 0.5
-  stops (~0.24 m with the arm closing in) and well inside where 1.0 and 1.5 stop
-  (~0.39-0.46 m), so only 0.5 completes (Table 5.4). The handover target itself lies
-  0.17 m above the hand's surface, inside the ISO/TS 15066 floor's zone, so an arm with
+* **Where the user sits.** With those defaults the arm stops at about 0.39 m (GPT_f 1.0)
+  and 0.46 m (1.5) from a still hand, surface to surface. Hands resting any closer than
+  about 0.55 m to the robot's working area would keep the cautious arm stopped all the
+  time, which the thesis did not observe ("when the distance between the user and the
+  robot is higher, the speed of the robot is similar no matter the GPT_f"). Its average
+  distances (0.66-0.74 m) say the same. So the user's resting hands are 0.55-0.8 m from
+  every robot waypoint, and the user sits farther back than the ``(0.7, 0, 0.1)`` the
+  language modules assume by default (:data:`USER_POSITION` is passed to them instead).
+* **Layouts 1-2, the convergences.** Each of the robot's cubes is paired with the user's
+  cube of the same rank so that, while the user's hand rests on its cube for the 3 s of
+  Alg. 3, the gripper at the robot's cube is 0.3-0.4 m from it: closer than where GPT_f 1.0
+  and 1.5 stop (they wait until the hand leaves), farther than where 0.5 stops (0.24 m, it
+  goes on). That is the whole mechanism behind "completion time grows with GPT_f".
+* **Layout 3, the hand-over.** The cube is taken once the gripper is held still (below
+  1 cm/s for 0.5 s) within ``handover_distance`` = 0.30 m of the hand, or reaches the
+  hand-over target. 0.30 m lies beyond where GPT_f = 0.5 comes to rest (~0.25 m) and well
+  inside where 1.0 and 1.5 stop (~0.39 and ~0.46 m), so only 0.5 completes (Table 5.4).
+  The target itself, reached by a vertical descent, lies 0.165 m above the hand's surface:
+  just outside the ISO/TS 15066 floor's stop distance (C + Z_d + Z_r = 0.16 m) and inside
+  the distance where the floor limits an approach at 0.1 m/s (~0.17 m), so an arm told
   GPT_f = 0 (no SI slowing) is still slowed by the floor near the hand (issue 8).
+* **Speeds.** 0.1 m/s nominal TCP speed (the thesis's averages, stops included, are
+  0.06-0.08 m/s), 0.5 s to close or open the gripper, transfers at 0.2 m height.
 """
 
 from __future__ import annotations
@@ -34,7 +49,7 @@ from typing import Final
 
 from gptally.errors import InvalidInputError
 
-__all__ = ["CUBE_SIZE", "LAYOUTS", "Layout", "get_layout"]
+__all__ = ["CUBE_SIZE", "LAYOUTS", "USER_POSE", "USER_POSITION", "Layout", "get_layout"]
 
 Point = tuple[float, float, float]
 
@@ -54,6 +69,11 @@ USER_POSE: Final[dict[str, Point]] = {
     "left_hip": (1.33, -0.15, -0.08),
     "right_hip": (1.33, 0.15, -0.08),
 }
+
+
+#: A point on the seated user's body axis (between hips and shoulders), at table height:
+#: the "user position" of the language modules (keep-out of W, "close to me", "my left").
+USER_POSITION: Final[Point] = (1.28, 0.0, 0.1)
 
 
 @dataclass(frozen=True)

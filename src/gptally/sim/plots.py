@@ -7,14 +7,15 @@ speed. matplotlib is optional (``pip install 'gptally[plot]'``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from gptally.plots import require_matplotlib
 from gptally.sim.runner import SimulationResult
+from gptally.system.records import TimeSeries
 
-__all__ = ["layout_figure"]
+__all__ = ["layout_figure", "series_figure"]
 
 
 def layout_figure(
@@ -38,16 +39,35 @@ def layout_figure(
     Raises:
         BackendNotInstalledError: matplotlib is not installed.
     """
+    lines: dict[str, TimeSeries] = {}
+    for result in results:
+        end = "" if result.completed else " (TIMEOUT)"
+        lines[f"GPT_f = {result.gpt_factor:g}{end}"] = result.series
+    layouts = sorted({r.layout for r in results})
+    name = title or "Layout " + ", ".join(str(n) for n in layouts) + " (simulated)"
+    return series_figure(lines, path, title=name, stop_si=stop_si)
+
+
+def series_figure(
+    series: Mapping[str, TimeSeries],
+    path: str | Path | None = None,
+    *,
+    title: str = "",
+    stop_si: float = 0.2,
+) -> Any:
+    """Draw saved or live time series (label -> series), e.g. replayed with
+    :meth:`gptally.system.TimeSeries.load`.
+
+    Returns:
+        The matplotlib ``Figure``.
+    """
     plt = require_matplotlib()
     fig, axes = plt.subplots(3, 1, figsize=(8.0, 8.0), sharex=True, layout="constrained")
-    for result in results:
-        series = result.series
-        t = series.column("time")
-        end = "" if result.completed else " (TIMEOUT)"
-        label = f"GPT_f = {result.gpt_factor:g}{end}"
-        axes[0].plot(t, series.column("distance"), label=label, linewidth=1.1)
-        axes[1].plot(t, series.column("si"), label=label, linewidth=1.1)
-        axes[2].plot(t, series.column("ee_speed"), label=label, linewidth=1.1)
+    for label, data in series.items():
+        t = data.column("time")
+        axes[0].plot(t, data.column("distance"), label=label, linewidth=1.1)
+        axes[1].plot(t, data.column("si"), label=label, linewidth=1.1)
+        axes[2].plot(t, data.column("ee_speed"), label=label, linewidth=1.1)
     axes[1].axhline(stop_si, color="grey", linestyle="--", linewidth=0.8)
     axes[0].set_ylabel("distance to closest\nhuman part [m]")
     axes[1].set_ylabel("Safety Index [-]")
@@ -55,8 +75,8 @@ def layout_figure(
     axes[2].set_ylabel("end-effector\nspeed [m/s]")
     axes[2].set_xlabel("time [s]")
     axes[0].legend(loc="upper right", fontsize="small")
-    layouts = sorted({r.layout for r in results})
-    fig.suptitle(title or "Layout " + ", ".join(str(n) for n in layouts) + " (simulated)")
+    if title:
+        fig.suptitle(title)
     if path is not None:
         fig.savefig(path, dpi=110)
         plt.close(fig)

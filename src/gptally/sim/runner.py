@@ -17,20 +17,23 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from gptally.constraints import Constraints
 from gptally.decision import Decider
 from gptally.errors import InvalidInputError
 from gptally.llm.base import LLM
+from gptally.perception.tracker import TrackerConfig
 from gptally.robot.simulated import SimulatedArm
 from gptally.robot.ur5e import UR5e
 from gptally.safety_index import GPT_FACTOR_MAX, GPT_FACTOR_MIN, SafetyIndexParams
 from gptally.sim.human import ScriptedHuman
-from gptally.sim.layouts import Layout, get_layout
+from gptally.sim.layouts import USER_POSITION, Layout, get_layout
 from gptally.sim.task import StackingTask
 from gptally.ssm import SpeedGovernor
 from gptally.system.interfaces import TrackerFeed
 from gptally.system.language_loop import LanguageLoop, default_decider
 from gptally.system.orchestrator import GPTally, SystemConfig
 from gptally.system.records import EventLog, LanguageState, TimeSeries
+from gptally.workspace import UR5E_WORKSPACE
 
 __all__ = ["START_Q", "SimulationConfig", "SimulationResult", "check_gpt_factor", "simulate"]
 
@@ -207,15 +210,19 @@ def simulate(
     chosen = default_decider(llm, decider) if isinstance(decider, str) else decider
     model = UR5e()
     arm = SimulatedArm(model, q0=START_Q, rate=cfg.rate, nominal_speed=lay.nominal_speed)
-    feed = TrackerFeed()
+    # the plausibility gate is centred on the seated user (Section 3.3.3)
+    feed = TrackerFeed(TrackerConfig(region_centre=(1.0, 0.0, 0.2)))
     human = ScriptedHuman(lay, seed=seed, noise=cfg.noise)
     task = StackingTask(lay)
     log = EventLog()
     source = "fixed" if gpt_factor is not None else "default"
+    constraints = Constraints(workspace=UR5E_WORKSPACE.with_user(USER_POSITION))
     language = LanguageLoop(
         llm,
         decider=chosen,
         log=log,
+        constraints=constraints,
+        user_position=USER_POSITION,
         initial=LanguageState(gpt_factor=g0, condition=condition, source=source),
     )
     system_config = SystemConfig(
@@ -229,6 +236,7 @@ def simulate(
         language=language,
         governor=SpeedGovernor(floor_enabled=floor_enabled),
         si_params=si_params,
+        constraints=constraints,
         config=system_config,
     )
     if say:
@@ -242,6 +250,7 @@ def simulate(
     last_progress = task.progress
     progress_step = 0
     completed = timeout = False
+    placed = 0
     k = 0
     t = 0.0
     step = system.step
@@ -258,8 +267,12 @@ def simulate(
         observe(system.last_distance, system.last_ee_speed)
         arm_step()
         k += 1
+        if task.placed != placed:
+            placed = task.placed
+            log.add(k * dt, "task", event="cube_done", cubes=placed)
         if task.done:
             completed = True
+            log.add(k * dt, "task", event="done", cubes=placed)
             break
         progress = task.progress
         if progress[0] != last_progress[0] or progress[1] < last_progress[1]:

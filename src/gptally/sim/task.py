@@ -197,7 +197,9 @@ class StackingTask:
             cached = self._cached
             if cached is None or cached[0] is not wp:
                 command = TaskCommand(
-                    np.array(wp.target), self.layout.nominal_speed, wp.action,
+                    np.array(wp.target),
+                    self.layout.nominal_speed,
+                    wp.action,
                     self._objective(wp),
                 )
                 self._cached = cached = (wp, command)
