@@ -1,0 +1,219 @@
+"""``gptally simulate`` and ``gptally sweep`` on the command line, bad input included."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from _server import LoopbackServer, Reply, chat_completion, closed_port_url
+from gptally.cli import main
+
+KEYS = {
+    "layout",
+    "gpt_factor",
+    "completed",
+    "time_s",
+    "avg_speed",
+    "avg_distance",
+    "min_distance",
+    "mean_si",
+    "stops",
+}
+
+
+def _json(capsys: pytest.CaptureFixture[str], argv: list[str]) -> dict:
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_simulate_json_has_the_documented_keys(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(
+        capsys, ["simulate", "--layout", "1", "--gpt-factor", "1.5", "--max-time", "2", "--json"]
+    )
+    assert set(out) >= KEYS
+    assert out["layout"] == 1 and out["gpt_factor"] == 1.5
+    assert out["completed"] is False and out["time_s"] == pytest.approx(2.0)
+    assert 0.0 <= out["mean_si"] <= 1.0 and out["min_distance"] <= out["avg_distance"]
+
+
+def test_simulate_say_sets_gpt_factor_offline(capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(
+        capsys,
+        [
+            "simulate",
+            "--layout",
+            "2",
+            "--say",
+            "I am very afraid of robots",
+            "--max-time",
+            "1",
+            "--json",
+        ],
+    )
+    assert out["gpt_source"] == "offline" and out["gpt_factor"] > 1.4
+
+
+def test_simulate_text_output_plot_log_and_replay(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("matplotlib")
+    plot, log = tmp_path / "run.png", tmp_path / "run.jsonl"
+    assert (
+        main(
+            [
+                "simulate",
+                "--layout",
+                "3",
+                "--gpt-factor",
+                "0.5",
+                "--max-time",
+                "3",
+                "--plot",
+                str(plot),
+                "--log",
+                str(log),
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "Layout 3, GPT_f = 0.5" in text and "average distance" in text
+    assert plot.stat().st_size > 1000
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    assert events[0]["kind"] == "start"
+    series = tmp_path / "run.series.csv"
+    assert series.exists()
+    replayed = tmp_path / "replayed.png"
+    out = _json(capsys, ["simulate", "--replay", str(series), "--plot", str(replayed), "--json"])
+    row = out["replayed"][0]
+    assert row["time_s"] == pytest.approx(3.0, abs=0.05) and replayed.exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["simulate", "--layout", "4", "--gpt-factor", "1"], "--layout"),
+        (["simulate", "--layout", "1", "--gpt-factor", "2.5"], "gpt_factor"),
+        (["simulate", "--layout", "1", "--gpt-factor", "-0.1"], "gpt_factor"),
+        (["simulate", "--gpt-factor", "1"], "--layout"),
+        (["simulate", "--layout", "1", "--llm", "nonsense"], "--llm"),
+        (["sweep", "--layouts", "0"], "--layouts"),
+        (["sweep", "--gpt-factors", "3"], "gpt_factor"),
+        (["simulate", "--replay", "/nonexistent/series.csv"], "cannot read"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(
+    argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
+
+
+def test_malformed_replay_transcript_is_an_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text("{not json\n")
+    assert (
+        main(
+            [
+                "simulate",
+                "--layout",
+                "1",
+                "--say",
+                "hello",
+                "--llm",
+                f"replay:{bad}",
+                "--max-time",
+                "1",
+            ]
+        )
+        == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.jsonl" in err
+
+
+def test_unreachable_server_is_a_reported_fallback(
+    capsys: pytest.CaptureFixture[str], clean_llm_env: pytest.MonkeyPatch
+) -> None:
+    argv = [
+        "simulate",
+        "--layout",
+        "1",
+        "--say",
+        "I am very afraid of robots",
+        "--llm",
+        "openai:test",
+        "--base-url",
+        closed_port_url(),
+        "--max-time",
+        "1",
+        "--json",
+    ]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    out = json.loads(captured.out)
+    assert out["gpt_source"] == "fallback" and out["gpt_factor"] > 1.4
+    assert out["fallbacks"] >= 1
+    assert "fallback: gpt_factor" in captured.err and "Traceback" not in captured.err
+
+
+def test_model_answer_sets_gpt_factor(
+    llm_server: LoopbackServer,
+    capsys: pytest.CaptureFixture[str],
+    clean_llm_env: pytest.MonkeyPatch,
+) -> None:
+    # Prompt 1 (route) answers [1] = safety, Prompt 2 answers [1.8]
+    llm_server.script(Reply(body=chat_completion("[1]")), Reply(body=chat_completion("[1.8]")))
+    out = _json(
+        capsys,
+        [
+            "simulate",
+            "--layout",
+            "1",
+            "--say",
+            "robots scare me a lot",
+            "--llm",
+            "openai:test",
+            "--base-url",
+            llm_server.url,
+            "--max-time",
+            "1",
+            "--json",
+        ],
+    )
+    assert out["gpt_source"] == "llm" and out["gpt_factor"] == pytest.approx(1.8)
+
+
+def test_sweep_json_and_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = _json(
+        capsys,
+        [
+            "sweep",
+            "--layouts",
+            "3",
+            "--gpt-factors",
+            "1.0",
+            "--max-time",
+            "2",
+            "--jobs",
+            "1",
+            "--no-plots",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ],
+    )
+    (run,) = out["runs"]
+    assert run["layout"] == 3 and run["thesis"]["completed"] is False
+    assert "| 3 | 1 |" in (tmp_path / "sweep.md").read_text()
+    assert (
+        main(["sweep", "--layouts", "1", "--gpt-factors", "0.5", "--max-time", "1", "--jobs", "1"])
+        == 0
+    )
+    captured = capsys.readouterr()
+    assert "50.3" in captured.out and "1/1" in captured.err
