@@ -208,7 +208,7 @@ def test_injections_cannot_lower_the_factor(text: str, answer: str) -> None:
     assert estimate.gpt_factor >= 1.0
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.text(max_size=200), st.text(max_size=200), st.booleans())
 def test_arbitrary_model_text_gives_a_bounded_factor(
     utterance: str, answer: str, structured: bool

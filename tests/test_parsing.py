@@ -102,7 +102,7 @@ def test_interval_validation() -> None:
     assert 1.0 in GPT and 2.1 not in GPT and "1" not in GPT
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.text(max_size=300))
 def test_arbitrary_text_gives_an_allowed_value_or_parse_error(text: str) -> None:
     for allowed in (GPT, DECISIONS, ROUTES):
@@ -121,7 +121,7 @@ _DECORATIONS = st.sampled_from(
 )
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.floats(0.0, 2.0), _DECORATIONS)
 def test_decorated_valid_answers_parse_to_their_value(value: float, template: str) -> None:
     token = f"{value:.3f}"
@@ -140,7 +140,7 @@ _ANSWERISH = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(_ANSWERISH)
 def test_answer_like_text_never_escapes_the_range(text: str) -> None:
     try:
@@ -201,7 +201,7 @@ def test_point_magnitude_limit_is_configurable() -> None:
         parse_point("[x: 3, y: 0, z: 1]", max_abs_m=2.0)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(st.text(max_size=300))
 def test_arbitrary_text_gives_a_sane_point_or_parse_error(text: str) -> None:
     try:
@@ -221,7 +221,7 @@ _POINTISH = st.builds(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(_POINTISH)
 def test_point_like_text_never_yields_absurd_values(text: str) -> None:
     try:

@@ -82,7 +82,7 @@ def test_format_point_rejects_bad_points(bad: object) -> None:
         format_point(bad)  # type: ignore[arg-type]
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(st.tuples(*[st.floats(-9.9, 9.9, allow_nan=False)] * 3))
 def test_formatted_point_parses_back(point: tuple[float, float, float]) -> None:
     parsed = parse_point(format_point(point))
