@@ -23,6 +23,7 @@ offline = evaluate_gpt_factor(None)
 print(
     f"Table 5.1 RMSE against the user means: replayed GPT-4 {replayed.rmse:.3f} "
     f"(thesis text: 0.144), offline interpreter {offline.rmse:.3f}"
+    + (" (in-sample: its lexicon was tuned on these means)" if offline.in_sample else "")
 )
 
 emergent = evaluate_emergent(thesis)

@@ -36,7 +36,7 @@ from gptally.eval import (
 )
 from gptally.eval.gpt_factor import GptFactorItem
 from gptally.llm import OpenAICompatibleLLM, ReplayLLM, llm_from_spec
-from gptally.llm.base import ChatMessage, StructuredOutput
+from gptally.llm.base import ChatMessage, LLMResponse, StructuredOutput
 from gptally.llm.testing import FunctionLLM, ScriptedLLM
 
 THESIS = llm_from_spec("replay:thesis")
@@ -162,6 +162,13 @@ def test_offline_interpreter_on_table_5_1() -> None:
     assert all(r.source == "offline" and r.predicted is not None for r in report.rows)
     assert all(0.0 <= (r.predicted or 0.0) <= 2.0 for r in report.rows)
     assert report.rmse is not None and report.rmse < report.thesis_rmse  # type: ignore[operator]
+    # the lexicon was tuned with these means in view: every report says so
+    assert report.in_sample and report.to_dict()["in_sample"] is True
+    assert "In-sample" in report.markdown()
+    assert not evaluate_gpt_factor(THESIS).in_sample
+    custom = evaluate_gpt_factor(None, [{"prompt": "I am heartbroken", "user_mean": 1.3}])
+    assert not custom.in_sample and "in_sample" not in custom.to_dict()
+    assert "Table 5.1" not in custom.markdown() and "GPT-4" not in custom.markdown()
 
 
 @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -384,13 +391,39 @@ def test_run_items_limits_concurrency_and_keeps_order() -> None:
         run_items([1], work, concurrency=0)
 
 
-def test_concurrent_requests_overlap_the_model_latency() -> None:
-    llm = FunctionLLM(lambda m, s: "[1.0]", latency_s=0.05)
-    start = time.perf_counter()
-    report = evaluate_gpt_factor(llm, concurrency=12)
-    elapsed = time.perf_counter() - start
-    assert report.answered == 12
-    assert elapsed < 12 * 0.05 * 0.7  # sequential would take 0.6 s
+@pytest.mark.parametrize("concurrency", [1, 4, 12])
+def test_requests_are_in_flight_together_up_to_the_limit(concurrency: int) -> None:
+    # Each request waits at a barrier for ``concurrency`` requests in flight at once: with
+    # fewer (requests run one after the other) the barrier times out and the request fails
+    # (no answer); a request beyond the limit would be counted. No wall-clock threshold.
+    barrier = threading.Barrier(concurrency, timeout=5.0)
+    active = {"now": 0, "max": 0}
+    lock = threading.Lock()
+
+    class BarrierLLM:  # FunctionLLM serialises its function; this model does not
+        name = "barrier"
+
+        def complete(
+            self, messages: Sequence[ChatMessage], *, structured: StructuredOutput | None = None
+        ) -> LLMResponse:
+            with lock:
+                active["now"] += 1
+                active["max"] = max(active["max"], active["now"])
+            try:
+                barrier.wait()
+            finally:
+                with lock:
+                    active["now"] -= 1
+            return LLMResponse(text="[1.0]", model="barrier")
+
+        async def acomplete(
+            self, messages: Sequence[ChatMessage], *, structured: StructuredOutput | None = None
+        ) -> LLMResponse:
+            return self.complete(messages, structured=structured)
+
+    report = evaluate_gpt_factor(BarrierLLM(), concurrency=concurrency)
+    assert report.answered == 12 and report.no_answer == 0  # 12 is a multiple of each limit
+    assert active["max"] == concurrency
 
 
 def test_unknown_spec_resolves_to_a_failing_backend() -> None:

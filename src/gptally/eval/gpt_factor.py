@@ -163,6 +163,18 @@ class GptFactorReport:
         )
 
     @property
+    def is_table_5_1(self) -> bool:
+        """True when the items are the twelve utterances of Table 5.1 (not ``--prompts``)."""
+        return tuple(r.item for r in self.rows) == gpt_factor_items()
+
+    @property
+    def in_sample(self) -> bool:
+        """True for the offline interpreter on Table 5.1: its lexicon weights were set with
+        the user means of Table 5.1 in view (``gptally.offline.lexicon``), so its RMSE there
+        is an in-sample figure, not comparable to GPT-4's answers."""
+        return self.llm == "offline" and self.is_table_5_1
+
+    @property
     def has_means(self) -> bool:
         """True when at least one item has a user mean."""
         return any(r.item.user_mean is not None for r in self.rows)
@@ -176,6 +188,8 @@ class GptFactorReport:
         out["answered"] = self.answered
         out["no_answer"] = self.no_answer
         out["elapsed_s"] = self.elapsed_s
+        if self.in_sample:
+            out["in_sample"] = True
         if any(r.item.gpt4 is not None for r in self.rows):
             out["rmse_vs_thesis_gpt4"] = self.agreement_with_gpt4
             out["thesis"] = {
@@ -186,19 +200,23 @@ class GptFactorReport:
 
     def markdown(self) -> str:
         """Predictions beside GPT-4's and the users', then the RMSEs."""
-        header = ["", "prompt", f"gptally ({self.llm})", "GPT-4 (thesis)", "user mean", "std"]
+        reference = any(r.item.gpt4 is not None for r in self.rows)
+        header = ["", "prompt", f"gptally ({self.llm})"]
+        header += ["GPT-4 (thesis)"] if reference else []
+        header += ["user mean", "std"]
         rows = [
             [
                 r.item.id,
                 r.item.prompt,
                 fmt(r.predicted) if r.predicted is not None else "no answer",
-                fmt(r.item.gpt4),
+                *([fmt(r.item.gpt4)] if reference else []),
                 fmt(r.item.user_mean),
                 fmt(r.item.user_std),
             ]
             for r in self.rows
         ]
-        lines = [f"## GPT_f against the user study (Table 5.1) — {self.llm}", ""]
+        what = "the user study (Table 5.1)" if self.is_table_5_1 else "your prompts"
+        lines = [f"## GPT_f against {what} — {self.llm}", ""]
         lines.append(markdown_table(header, rows))
         lines.append("")
         if self.has_means:
@@ -208,9 +226,15 @@ class GptFactorReport:
                 + (
                     f"; GPT-4 {fmt(self.thesis_rmse, 3)} from the printed table, "
                     f"{table_5_1_reported_rmse():.3f} reported in Section 5.1.1."
-                    if self.thesis_rmse is not None
+                    if self.thesis_rmse is not None and self.is_table_5_1
                     else "."
                 )
+            )
+        if self.in_sample:
+            lines.append(
+                "\nIn-sample: the offline lexicon's weights were set with these twelve user "
+                "means in view, so this RMSE is not comparable to GPT-4's answers; rate "
+                "unseen utterances with `--prompts FILE`."
             )
         if self.no_answer:
             lines.append(f"\n{self.no_answer} prompt(s) gave no answer (not scored).")

@@ -189,7 +189,8 @@ class ObjectiveReport:
         lines.append(markdown_table(header, rows))
         lines.append("")
         lines.append(
-            f"Mean error {fmt(self.mean_error_m, 3)} m, {self.exact}/{len(self.scored)} exact "
+            f"Mean error {fmt(self.mean_error_m, 3)} m over {len(self.scored)} scored, "
+            f"{self.exact}/{len(self.rows)} exact "
             f"(gptally's geometric ground truth); GPT-4 in Table 5.9: mean "
             f"{fmt(self.thesis_mean_error_m, 3)} m, "
             f"{sum(r.case.thesis_error_m == 0.0 for r in self.rows)}/{len(self.rows)} exact "

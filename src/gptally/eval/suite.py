@@ -124,18 +124,19 @@ def headline(report: Report) -> tuple[str, str]:
     if isinstance(report, GptFactorReport):
         thesis = f"RMSE {table_5_1_reported_rmse():.3f} reported ({fmt(report.thesis_rmse, 3)} "
         thesis += "from the printed table)"
-        return f"RMSE {fmt(report.rmse, 3)}", thesis
+        ours = f"RMSE {fmt(report.rmse, 3)}" + (" (in-sample)" if report.in_sample else "")
+        return ours, thesis
     if isinstance(report, EmergentReport):
         ours = ", ".join(
             f"{run.table}: {run.agreement}/{len(run.answers)}" for run in report.runs.values()
         )
         return f"agreement with GPT-4 {ours}", "24/24 (its own answers)"
     if isinstance(report, ObjectiveReport):
-        ours = f"mean error {fmt(report.mean_error_m, 3)} m, {report.exact}/{len(report.scored)}"
-        ours += " exact"
+        ours = f"mean error {fmt(report.mean_error_m, 3)} m, {report.exact}/{len(report.rows)}"
+        ours += " exact (geometric ground truth)"
         thesis = f"mean error {fmt(report.thesis_mean_error_m, 3)} m, "
         thesis += f"{sum(r.case.thesis_error_m == 0.0 for r in report.rows)}/{len(report.rows)}"
-        return ours, thesis + " exact"
+        return ours, thesis + " exact (users' ground truth)"
     return "", ""
 
 
