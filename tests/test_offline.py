@@ -356,3 +356,15 @@ def test_answers_well_under_a_millisecond() -> None:
             INTERP.object_query(text)
             samples.append(time.perf_counter() - start)
     assert statistics.median(samples) < 1e-3
+
+
+def test_conditions_compile_through_the_interpreter() -> None:
+    text = "Always wait when picking. Otherwise always withdraw, Never change objective."
+    result = INTERP.compile_condition(text)
+    assert result.understood and result.source == "offline"
+    assert [rule.decision for rule in result.policy.rules] == ["wait"]
+    assert result.policy.default == "withdraw"
+    assert [p.decision for p in result.policy.forbidden] == ["change_objective"]
+    assert not INTERP.compile_condition("when the moon is full, dance").understood
+    with pytest.raises(InvalidInputError):
+        INTERP.compile_condition(3)  # type: ignore[arg-type]

@@ -30,7 +30,8 @@ What it understands:
 
 Frame: the user faces the robot along +x, the user's left is -y (see
 :mod:`gptally.intents`). Conditions for the decision module (Appendix 8.3's grammar) are
-compiled by ``gptally.decision``, not here.
+compiled by ``gptally.decision`` (:meth:`OfflineInterpreter.compile_condition` delegates
+to it).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from pydantic import ValidationError
 
@@ -57,6 +59,9 @@ from gptally.intents import (
 from gptally.offline import lexicon
 from gptally.offline.text import BOUNDARY, PhraseTable, normalise, tokenize_normal
 from gptally.parsing import parse_point
+
+if TYPE_CHECKING:
+    from gptally.decision.compiler import CompileResult
 
 __all__ = ["Cue", "OfflineGptFactor", "OfflineInterpreter", "OfflineRoute"]
 
@@ -416,6 +421,23 @@ class OfflineInterpreter:
         _check(text)
         normal = normalise(text)
         return _gpt_factor(text, normal, tokenize_normal(normal))
+
+    # ----------------------------------------------------------------------- conditions
+    def compile_condition(self, text: str) -> CompileResult:
+        """The compiled condition :class:`~gptally.decision.policy.Policy` of a user's text.
+
+        Appendix 8.3's grammar ("Always X when C. Otherwise always Y. Never Z." and its
+        paraphrases) is read by :func:`gptally.decision.compiler.compile_condition`, which
+        owns the ``Policy`` type; this method makes the offline interpreter the one place
+        that produces every intent without a model.
+
+        Raises:
+            InvalidInputError: ``text`` is not a string.
+        """
+        _check(text)
+        from gptally.decision.compiler import compile_condition  # lazy: a layer above this one
+
+        return compile_condition(text)
 
     # ----------------------------------------------------------------------- routing
     def route(self, text: str) -> Topic:
