@@ -128,8 +128,16 @@ def test_the_solution_is_the_closest_safe_velocity(
         polishing=True,
         max_iter=100000,
     )
-    if reference is None or not result.found:
-        return  # infeasibility is covered elsewhere
+    if reference is None:
+        # the independent solve found no safe velocity: the filter either stops with a
+        # reason or its answer must still meet every constraint
+        if result.found:
+            _check_constraints(q, result, pairs, FILTER)
+        else:
+            assert result.reason
+        return
+    # a safe velocity exists: the filter must find one, and none farther than the optimum
+    assert result.found, result.reason
     assert np.linalg.norm(result.dq - ref) <= np.linalg.norm(reference - ref) + 1e-4
 
 
@@ -203,6 +211,34 @@ def test_infeasible_means_stop_with_a_reason() -> None:
     assert ok.found and ok.status == "solved"
 
 
+def test_a_thin_feasible_set_is_solved_not_reported_infeasible() -> None:
+    # A hand touching the upper arm next to the shoulder and moving into it: the arm can
+    # get away only with both shoulder joints near their speed limits. OSQP alone hit its
+    # iteration cap here and the filter used to stop the arm; the exact fallback solves it.
+    q = np.array([-1.30143195, 0.0, 1.60093187, 1.49715033, 2.0, 0.0])
+    ref = np.array([-0.19094613, -0.97172839, -0.46418468, -0.19094613, -0.19094613, -0.19094613])
+    pair = Barrier(
+        1,
+        np.array([-0.14028986, -0.01040496, 0.1625]),
+        np.array([-0.17458699, -0.88847644, -0.42441607]),
+        0.0,
+        np.array([-0.436245893, -0.267050322, 0.0]),
+    )
+    result = FILTER.filter(q, ref, [pair])
+    assert result.found, result.reason
+    assert result.status in ("solved", "exact")
+    _check_constraints(q, result, [pair], FILTER)
+    row = pair.normal @ MODEL.point_jacobian(q, 1, pair.robot_point)
+    bound = -FILTER.gamma * (0.0 - FILTER.d_min) + pair.normal @ pair.human_velocity
+    assert bound < np.abs(row) @ VMAX < bound + 0.02  # a sliver of a safe set
+    reference = qpsolvers.solve_qp(
+        np.eye(6), -ref, -row[None, :], np.array([-(bound + FILTER.margin)]),
+        lb=-VMAX, ub=VMAX, solver="osqp", eps_abs=1e-10, eps_rel=1e-10, polishing=True,
+        max_iter=1000000,
+    )
+    np.testing.assert_allclose(result.dq, reference, atol=1e-6)
+
+
 @pytest.mark.parametrize(
     ("q", "ref", "pairs"),
     [
@@ -250,6 +286,38 @@ def test_warm_start_does_not_change_answers() -> None:
         pair = [Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1)]
         fresh_each_time.append(SafetyFilter(MODEL).filter(q, ref, pair).dq)
         np.testing.assert_allclose(warm.filter(q, ref, pair).dq, fresh_each_time[-1], atol=1e-4)
+
+
+def test_the_problem_is_built_once_and_warm_started(monkeypatch: pytest.MonkeyPatch) -> None:
+    import osqp
+
+    setups: list[int] = []
+    original = osqp.OSQP.setup
+
+    def counting_setup(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+        setups.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(osqp.OSQP, "setup", counting_setup)
+    warm = SafetyFilter(MODEL, check_every=10)
+    assert len(setups) == 1
+    warm_iterations, cold_iterations = [], []
+    for k in range(30):  # a smooth approach towards a hand below the gripper
+        q = np.array(MODEL.home) + 0.02 * np.sin(0.05 * k + np.arange(6))
+        tcp = MODEL.tcp_position(q)
+        down = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.5])
+        pair = [Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1)]
+        result = warm.filter(q, down, pair)
+        assert result.found and result.status == "solved"
+        warm_iterations.append(result.iterations)
+        cold_iterations.append(SafetyFilter(MODEL).filter(q, down, pair).iterations)
+    # one setup for the warm filter whatever the number of cycles (+1 per cold filter)
+    assert len(setups) == 1 + 30
+    # warm-starting from the previous cycle's solution: far fewer iterations than cold
+    assert sum(warm_iterations[1:]) < 0.5 * sum(cold_iterations[1:])
+    # the same problem again, started from its own solution: converged at the first
+    # termination check (without the warm start OSQP needs several checks here)
+    assert warm.filter(q, down, pair).iterations == 10
 
 
 def test_other_backends_by_name() -> None:

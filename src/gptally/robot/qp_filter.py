@@ -27,6 +27,12 @@ each cycle only its vectors and matrix values are updated and the solver warm-st
 from the previous solution. Any other installed `qpsolvers <https://qpsolvers.github.io>`_
 backend can be selected by name (one cold ``qpsolvers.solve_problem`` call per cycle).
 
+Every answer is checked against the barriers before it is returned. In the rare cycles
+where OSQP stops at its iteration cap with an answer that misses a barrier, or reports
+the problem infeasible, the QP is solved exactly instead (least distance programming
+through scipy's non-negative least squares, some tens of microseconds): a thin but
+non-empty safe set is not mistaken for an empty one.
+
 :meth:`SafetyFilter.filter` never raises: invalid input, an infeasible problem or a
 solver failure return ``dq = 0`` (stop) with the reason in the :class:`FilterResult`.
 """
@@ -178,8 +184,10 @@ class FilterResult(NamedTuple):
         dq: the joint velocity to command, shape ``(n,)`` [rad/s]; zeros when not found.
         found: True when ``dq`` satisfies every constraint (reference passed or solved).
         status: found: ``"passthrough"`` (reference already safe, returned unchanged),
-            ``"solved"``, ``"scaled"`` (an inaccurate solver answer, scaled down until it
-            meets every barrier); not found: ``"infeasible"``, ``"solver_failed"``,
+            ``"solved"``, ``"exact"`` (OSQP stopped inaccurate or reported infeasibility,
+            and the exact fallback solve found the optimum), ``"scaled"`` (an inaccurate
+            solver answer, scaled down until it meets every barrier); not found:
+            ``"infeasible"`` (confirmed by the exact solve on the OSQP path), ``"solver_failed"``,
             ``"invalid_input"``, ``"constraint_violation"`` (a solver answer failed the
             check and could not be scaled) or ``"error"``.
         solve_time: wall time of the whole call [s].
@@ -292,6 +300,11 @@ class SafetyFilter:
         self._box_high = self._u[:n]
         self._used_rows = max_barriers
 
+        # the exact fallback's solver, imported now: a first import inside the control
+        # loop would stall one cycle by a fraction of a second
+        from scipy.optimize import nnls  # a dependency of qpsolvers
+
+        self._nnls: Any = nnls
         self._qpsolvers_name: str | None = None
         self._osqp: Any = None
         if solver.startswith("qpsolvers:"):
@@ -523,6 +536,14 @@ class SafetyFilter:
             x, status, reason, iterations = self._solve_qpsolvers(
                 ref, low_arr, high_arr, rows, bounds
             )
+        result_status = "solved"
+        if x is None and status == "infeasible" and count:
+            # ADMM's infeasibility verdict can be wrong when the safe set is a thin
+            # sliver (e.g. a barrier reachable only at the joint speed limits): confirm it
+            # with the exact solve before stopping the arm.
+            exact = self._exact(ref, rows, bounds, low_arr, high_arr)
+            if exact is not None:
+                x, rates, result_status = exact[0], exact[1], "exact"
         if x is None:
             if status == "infeasible" and count:
                 closest = min(range(count), key=distances.__getitem__)
@@ -532,27 +553,32 @@ class SafetyFilter:
                 )
             return self._stop(start, status, reason, dropped)
 
-        # enforce the box exactly, then check the barriers on what will be commanded
-        np.maximum(x, low_arr, out=x)
-        np.minimum(x, high_arr, out=x)
-        rates = (rows @ x).tolist() if count else []
-        result_status = "solved"
+        if result_status == "solved":
+            # enforce the box exactly, then check the barriers on what will be commanded
+            np.maximum(x, low_arr, out=x)
+            np.minimum(x, high_arr, out=x)
+            rates = (rows @ x).tolist() if count else []
         if not all(r >= b for r, b in zip(rates, bounds, strict=True)):
-            # An inaccurate answer: keep its direction, scaled to the largest t in [0, 1]
-            # with t * rates >= bounds (the box holds 0, so t * x stays in the box).
-            t = _largest_safe_scale(rates, bounds)
-            if t is None:
+            # An inaccurate answer (OSQP stopped at its iteration cap). Solve exactly
+            # instead; failing that, keep its direction, scaled to the largest t in
+            # [0, 1] with t * rates >= bounds (the box holds 0, so t * x stays in it).
+            exact = self._exact(ref, rows, bounds, low_arr, high_arr)
+            t = None if exact is not None else _largest_safe_scale(rates, bounds)
+            if exact is not None:
+                x, rates, result_status = exact[0], exact[1], "exact"
+            elif t is None:
                 violation = max(b - r for r, b in zip(rates, bounds, strict=True))
                 return self._stop(
                     start,
                     "constraint_violation",
                     f"solver answer ({status}) misses a barrier by {violation:.3g} m/s "
-                    "and no scaling of it is safe",
+                    "and neither the exact solve nor a scaling of it is safe",
                     dropped,
                 )
-            x *= t
-            rates = [t * r for r in rates]
-            result_status = "scaled"
+            else:
+                x *= t
+                rates = [t * r for r in rates]
+                result_status = "scaled"
         return FilterResult(
             x,
             True,
@@ -563,6 +589,35 @@ class SafetyFilter:
             iterations,
             dropped,
         )
+
+    def _exact(
+        self,
+        ref: NDArray[np.float64],
+        rows: NDArray[np.float64],
+        bounds: list[float],
+        low: NDArray[np.float64],
+        high: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], list[float]] | None:
+        """The exact QP solution, or None when the QP is infeasible (or it fails the check).
+
+        The fallback for the rare cycles where OSQP stops inaccurate or reports
+        infeasibility: the QP is the projection of ``dq_ref`` onto a polytope, solved
+        exactly (finite active-set steps) by :func:`_least_distance`. Barrier rates are
+        asked ``margin`` above their bounds, as on the fast path. Returns the answer,
+        clipped to the box, with its barrier rates, only if it meets every constraint.
+        """
+        n = self._n
+        G = np.vstack([rows, np.eye(n), -np.eye(n)])
+        h = np.concatenate([np.asarray(bounds) + self.margin, low, -high])
+        x = _least_distance(ref, G, h, self._nnls)
+        if x is None or not math.isfinite(float(x @ x)):
+            return None
+        np.maximum(x, low, out=x)
+        np.minimum(x, high, out=x)
+        rates = (rows @ x).tolist()
+        if not all(r >= b for r, b in zip(rates, bounds, strict=True)):
+            return None
+        return x, rates
 
     def _rows(
         self, q: NDArray[np.float64], links: list[int], wrenches: list[float]
@@ -700,6 +755,36 @@ def _positive(name: str, value: float) -> float:
     if number <= 0.0:
         raise InvalidInputError(name, value, "must be > 0")
     return number
+
+
+def _least_distance(
+    ref: NDArray[np.float64], G: NDArray[np.float64], h: NDArray[np.float64], nnls: Any
+) -> NDArray[np.float64] | None:
+    """``argmin ||x - ref||`` subject to ``G x >= h``, exactly, or None if infeasible.
+
+    Least distance programming through non-negative least squares (Lawson and Hanson,
+    "Solving Least Squares Problems", 1974, Ch. 23): with ``z = x - ref`` and
+    ``h' = h - G ref``, solve ``min ||E u - f||`` over ``u >= 0`` for ``E = [G^T; h'^T]``,
+    ``f = (0, ..., 0, 1)``; the residual ``r = E u - f`` is zero iff the constraints are
+    inconsistent, otherwise ``z = -r[:n] / r[n]``. scipy's NNLS is an active-set method
+    that terminates in finitely many steps (tens of microseconds for this size);
+    ``nnls`` is ``scipy.optimize.nnls``.
+    """
+    n = ref.size
+    shifted = h - G @ ref
+    E = np.vstack([G.T, shifted[None, :]])
+    f = np.zeros(n + 1)
+    f[n] = 1.0
+    try:
+        u, _ = nnls(E, f, maxiter=50 * E.shape[1])
+    except RuntimeError:  # iteration cap (never seen at this size)
+        return None
+    r = E @ u - f
+    # r[n] = -||r||^2 at the NNLS optimum; zero residual means no feasible x
+    if not r[n] < -1e-12:
+        return None
+    x: NDArray[np.float64] = ref - r[:n] / r[n]
+    return x
 
 
 def _largest_safe_scale(rates: Sequence[float], bounds: Sequence[float]) -> float | None:
