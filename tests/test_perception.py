@@ -152,12 +152,19 @@ def test_body_capsule_contains_torso_keypoints_and_cylinder(n1, n2, n3, n4) -> N
     u /= np.linalg.norm(u)
     w = np.cross(axis, u)
     rng = np.random.default_rng(0)
-    for _ in range(50):
-        h = rng.uniform(-1, 1) * avatar.body_half_height
-        ang = rng.uniform(0, 2 * np.pi)
-        r = avatar.body_radius * math.sqrt(rng.uniform())
-        sample = avatar.body_centre + h * axis + r * (math.cos(ang) * u + math.sin(ang) * w)
-        assert axis_distance(sample, a, b) <= radius + 1e-9
+    h = rng.uniform(-1, 1, 50) * avatar.body_half_height
+    ang = rng.uniform(0, 2 * np.pi, 50)
+    r = avatar.body_radius * np.sqrt(rng.uniform(size=50))
+    samples = (avatar.body_centre + h[:, None] * axis
+               + r[:, None] * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * w))
+    # the cylinder's rim and cap edges too, where it is tightest against the capsule
+    rim = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    for end in (-1.0, 1.0):
+        edge = (avatar.body_centre + end * avatar.body_half_height * axis
+                + avatar.body_radius * (np.cos(rim)[:, None] * u + np.sin(rim)[:, None] * w))
+        samples = np.vstack([samples, edge])
+    inside = closest_points_segments(samples, samples, a, b).distance
+    assert np.all(inside <= radius + 1e-9)
     assert radius >= AvatarDimensions().body_min_radius
 
 
@@ -446,14 +453,19 @@ corruption = st.sampled_from(["good", "good", "good", "missing", "nan", "inf", "
 
 @st.composite
 def noisy_frames(draw):  # type: ignore[no-untyped-def]
-    """Mostly plausible frames of the seated user, each keypoint possibly corrupted."""
+    """Mostly plausible frames of the seated user, each keypoint possibly corrupted.
+
+    The corruption of every keypoint is drawn by hypothesis; the +-2 cm noise comes from a
+    seeded generator (one draw per frame instead of 27 keeps the test fast)."""
     frames = []
     for _ in range(draw(st.integers(1, 12))):
+        kinds = draw(st.lists(corruption, min_size=len(KEYPOINTS), max_size=len(KEYPOINTS)))
+        noise = np.random.default_rng(draw(st.integers(0, 2**32 - 1))).uniform(
+            -0.02, 0.02, (len(KEYPOINTS), 3)
+        )
         frame: dict[str, object] = {}
-        for name in KEYPOINTS:
-            kind = draw(corruption)
-            base = np.asarray(POSE[name]) + draw(arrays(np.float64, (3,),
-                                                        elements=st.floats(-0.02, 0.02)))
+        for row, (name, kind) in enumerate(zip(KEYPOINTS, kinds, strict=True)):
+            base = np.asarray(POSE[name]) + noise[row]
             if kind == "good":
                 frame[name] = base
             elif kind == "nan":
