@@ -399,3 +399,26 @@ def test_system_config_validates() -> None:
     with pytest.raises(InvalidInputError):
         SystemConfig(resume_margin=0.7)
     assert SystemConfig().period == pytest.approx(0.002)
+
+
+def test_optional_qp_filter_keeps_the_barrier_where_nothing_else_would() -> None:
+    """GPT_f = 0 and the floor off: only the QP's distance barrier keeps the arm away."""
+    from gptally.robot import SafetyFilter
+    from gptally.robot.qp_filter import DEFAULT_D_MIN
+
+    avatar = _avatar(offset=(-0.5, 0.0, 0.1))
+    hand = avatar.capsules().a[avatar.part_index("right_hand")]
+    target = (float(hand[0]), float(hand[1]), float(hand[2]) + 0.05)  # into the hand
+    distances = {}
+    for use_qp in (False, True):
+        system, arm, feed, _ = _system(
+            avatar,
+            target=target,
+            gpt_factor=0.0,
+            governor=SpeedGovernor(floor_enabled=False),
+            qp_filter=SafetyFilter(MODEL) if use_qp else None,
+        )
+        _run(system, arm, feed, 3.0, avatar)
+        distances[use_qp] = float(system.series.column("distance").min())
+    assert distances[False] < DEFAULT_D_MIN - 0.02
+    assert distances[True] >= DEFAULT_D_MIN - 0.01

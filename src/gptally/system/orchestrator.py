@@ -44,6 +44,7 @@ from gptally.llm.base import LLM
 from gptally.perception.avatar import PARTS
 from gptally.perception.coal_distance import CoalDistance
 from gptally.robot.protocol import Robot
+from gptally.robot.qp_filter import Barrier, SafetyFilter
 from gptally.robot.ur5e import UR5e
 from gptally.safety_index import SafetyIndexParams, safety_index, speed_scale
 from gptally.ssm import SeparationPair, SpeedGovernor
@@ -174,6 +175,11 @@ class GPTally:
         config: the orchestrator's constants.
         gpt_factor: initial GPT_f [0, 2] (default 1.0, the thesis's baseline).
         condition: initial user condition for the decision module.
+        qp_filter: optional QP safety filter (:class:`gptally.robot.SafetyFilter`, layer 4
+            of DESIGN.md section 6): the scaled task velocity becomes a joint-velocity
+            reference filtered against the joint limits and a distance barrier on the
+            closest pair, then commanded as a joint velocity. Off by default (it costs a
+            QP solve per cycle, ~60 us); an infeasible QP stops the arm and is logged.
     """
 
     def __init__(
@@ -192,8 +198,10 @@ class GPTally:
         config: SystemConfig | None = None,
         gpt_factor: float = 1.0,
         condition: str = "",
+        qp_filter: SafetyFilter | None = None,
     ) -> None:
         self.robot = robot
+        self.qp_filter = qp_filter
         self.perception = perception
         self.task = task
         found = getattr(robot, "model", None)
@@ -241,6 +249,7 @@ class GPTally:
         self._next_record = -math.inf
         self._next_world = -math.inf
         self._watchdog_reason = ""
+        self._qp_failed_since: float | None = None
         # running metrics
         self._n = 0
         self._t0: float | None = None
@@ -441,9 +450,12 @@ class GPTally:
 
         if self._mode == _WITHDRAWING and qdot is not None:
             robot.command_joint_velocity(qdot, scale)
+            ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
+        elif self.qp_filter is not None and scale > 0.0:
+            ee_speed = self._command_filtered(now, q, v_nom, scale, pair)
         else:
             robot.command_cartesian_velocity(v_nom, scale)
-        ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
+            ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
 
         if now >= self._next_world:
             self._next_world = now + cfg.world_period
@@ -545,6 +557,43 @@ class GPTally:
         v = min(speed, self.config.position_gain * distance)
         out: NDArray[np.float64] = error * (v / distance)
         return out
+
+    def _command_filtered(
+        self,
+        now: float,
+        q: NDArray[np.float64],
+        v_nom: NDArray[np.float64],
+        scale: float,
+        pair: Any,
+    ) -> float:
+        """Command ``scale * v_nom`` through the QP filter; returns the TCP speed [m/s]."""
+        assert self.qp_filter is not None
+        jac = self.model.tcp_jacobian(q)
+        twist = np.zeros(6)
+        twist[:3] = v_nom * scale
+        gram = jac @ jac.T
+        gram[np.diag_indices(6)] += 1e-4
+        dq_ref = jac.T @ np.linalg.solve(gram, twist)
+        barrier = Barrier(
+            pair.robot_capsule,
+            pair.robot_point,
+            -pair.normal,
+            pair.signed_distance,
+            pair.human_velocity,
+        )
+        result = self.qp_filter.filter(q, dq_ref, (barrier,))
+        if not result.found:
+            self.robot.stop()
+            if self._qp_failed_since is None:
+                self._qp_failed_since = now
+                self.log.add(
+                    now, "fallback", rule="qp_filter", status=result.status, reason=result.reason
+                )
+            return 0.0
+        self._qp_failed_since = None
+        self.robot.command_joint_velocity(result.dq, 1.0)
+        v = jac[:3] @ result.dq
+        return math.sqrt(float(v @ v))
 
     def _joint_velocity(
         self, q: NDArray[np.float64], v: NDArray[np.float64]
