@@ -123,26 +123,30 @@ def test_capsule_distances_all_pairs(spec1, spec2) -> None:  # type: ignore[no-u
     assert res.distance.shape == (n, m) and res.normal.shape == (n, m, 3)
     np.testing.assert_allclose(np.linalg.norm(res.normal, axis=-1), 1.0, atol=1e-12)
     assert (res.distance >= 0).all()
-    for i in range(n):
-        for j in range(m):
-            axis = brute_segment_distance(first.a[i], first.b[i], second.a[j], second.b[j])
-            expected = axis - first.radius[i] - second.radius[j]
-            # Closed form <= brute force (it is exact), and brute force is within the
-            # sampling resolution of the truth.
-            assert res.signed_distance[i, j] <= expected + 1e-9
-            assert res.signed_distance[i, j] >= expected - 0.02
-            assert res.distance[i, j] == max(res.signed_distance[i, j], 0.0)
-            # Witnesses on the surfaces: distance to own axis equals the radius.
-            on_first = closest_points_segments(res.point_first[i, j], res.point_first[i, j],
-                                               first.a[i], first.b[i]).distance
-            on_second = closest_points_segments(res.point_second[i, j], res.point_second[i, j],
-                                                second.a[j], second.b[j]).distance
-            if res.signed_distance[i, j] > 0:
-                assert float(on_first) == pytest.approx(first.radius[i], abs=1e-9)
-                assert float(on_second) == pytest.approx(second.radius[j], abs=1e-9)
-                gap = res.point_second[i, j] - res.point_first[i, j]
-                np.testing.assert_allclose(gap, res.distance[i, j] * res.normal[i, j],
-                                           atol=1e-9)
+    # brute force for all n x m pairs at once: 201 x 201 sampled axis points per pair
+    P = first.a[:, None] + SAMPLES[None, :, None] * (first.b - first.a)[:, None]  # (n, 201, 3)
+    Q = second.a[:, None] + SAMPLES[None, :, None] * (second.b - second.a)[:, None]
+    gaps = P[:, None, :, None, :] - Q[None, :, None, :, :]  # (n, m, 201, 201, 3)
+    axis = np.sqrt(np.einsum("ijklc,ijklc->ijkl", gaps, gaps)).min(axis=(2, 3))
+    expected = axis - first.radius[:, None] - second.radius[None, :]
+    # Closed form <= brute force (it is exact), and brute force is within the sampling
+    # resolution of the truth.
+    assert np.all(res.signed_distance <= expected + 1e-9)
+    assert np.all(res.signed_distance >= expected - 0.02)
+    np.testing.assert_array_equal(res.distance, np.maximum(res.signed_distance, 0.0))
+    # Witnesses on the surfaces: distance to own axis equals the radius.
+    rows, cols = np.meshgrid(np.arange(n), np.arange(m), indexing="ij")
+    rows, cols = rows.ravel(), cols.ravel()
+    p1, p2 = res.point_first[rows, cols], res.point_second[rows, cols]
+    on_first = closest_points_segments(p1, p1, first.a[rows], first.b[rows]).distance
+    on_second = closest_points_segments(p2, p2, second.a[cols], second.b[cols]).distance
+    apart = res.signed_distance[rows, cols] > 0
+    np.testing.assert_allclose(on_first[apart], first.radius[rows][apart], atol=1e-9)
+    np.testing.assert_allclose(on_second[apart], second.radius[cols][apart], atol=1e-9)
+    gap = p2 - p1
+    np.testing.assert_allclose(
+        gap[apart], (res.distance[rows, cols][:, None] * res.normal[rows, cols])[apart], atol=1e-9
+    )
 
 
 def _coal_capsule(a, b, r):  # type: ignore[no-untyped-def]
