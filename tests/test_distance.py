@@ -191,6 +191,14 @@ def test_robot_velocity_matches_finite_differences(ur5e) -> None:  # type: ignor
         np.testing.assert_allclose(single.robot_velocity, match.robot_velocity)
 
 
+@pytest.mark.parametrize("qd", [[math.nan] * 6, [0.0, math.inf, 0, 0, 0, 0], [0.1] * 5, ["a"] * 6])
+def test_bad_joint_velocities_raise_instead_of_nan_velocities(ur5e, qd) -> None:  # type: ignore[no-untyped-def]
+    avatar = HumanAvatar.from_keypoints(POSE)
+    for call in (closest_distance, all_pairs):
+        with pytest.raises(InvalidInputError, match="qd"):
+            call(ur5e, ur5e.home, avatar, qd=qd)
+
+
 def test_coal_engine_agrees_with_numpy(ur5e) -> None:  # type: ignore[no-untyped-def]
     from gptally.perception import CoalDistance
 

@@ -213,6 +213,19 @@ def test_avatar_rejects_missing_or_invalid_keypoints(bad) -> None:  # type: igno
         HumanAvatar.from_keypoints(points)  # type: ignore[arg-type]
 
 
+def test_avatar_rejects_values_that_are_not_numbers_or_overflow() -> None:
+    with pytest.raises(InvalidInputError, match="nose"):
+        HumanAvatar.from_keypoints({**POSE, "nose": ("a", "b", "c")})  # type: ignore[dict-item]
+    with pytest.raises(InvalidInputError, match="nose"):
+        keypoint_array({"nose": ("a", "b", "c")})  # type: ignore[dict-item]
+    # finite but absurd: the construction would overflow into NaN capsules
+    with pytest.raises(InvalidInputError, match="not finite"):
+        HumanAvatar.from_keypoints({k: np.add(v, 1e308) for k, v in POSE.items()})
+    tracker = HumanTracker()
+    with pytest.raises(InvalidInputError, match="nose"):
+        tracker.update({**POSE, "nose": ("a", "b", "c")}, 0.0)
+
+
 def test_avatar_dimensions_are_validated() -> None:
     with pytest.raises(ParameterError, match="hand_radius"):
         AvatarDimensions(hand_radius=-0.1)
@@ -298,7 +311,16 @@ def test_pixel_keypoints_with_bad_depth_are_held_by_the_tracker() -> None:
     assert np.isnan(outside["nose"]).all()
 
 
+def test_deprojection_of_non_numbers_is_a_gptally_error() -> None:
+    with pytest.raises(InvalidInputError, match="depth"):
+        deproject(10.0, 10.0, "far", INTRINSICS)  # type: ignore[arg-type]
+    with pytest.raises(InvalidInputError, match="depth"):
+        deproject_masked([1.0, 2.0], [1.0, 2.0, 3.0], 1.0, INTRINSICS)
+
+
 def test_camera_parameters_are_validated() -> None:
+    with pytest.raises(ParameterError, match="width"):
+        PinholeIntrinsics(fx=1.0, fy=1.0, cx=0.0, cy=0.0, width=True)  # type: ignore[arg-type]
     with pytest.raises(ParameterError, match="fx"):
         PinholeIntrinsics(fx=0.0, fy=1.0, cx=0.0, cy=0.0)
     with pytest.raises(ParameterError, match="min_depth"):

@@ -266,7 +266,7 @@ def test_non_finite_joint_values_raise(bad: float, joint: int) -> None:
         ROBOT.point_jacobian(np.zeros(6), 2, [0.0, bad, 0.0])
 
 
-@pytest.mark.parametrize("q", [np.zeros(5), np.zeros((2, 6)), 0.0, [0.0] * 7])
+@pytest.mark.parametrize("q", [np.zeros(5), np.zeros((2, 6)), 0.0, [0.0] * 7, ["a"] * 6, None])
 def test_wrong_shapes_raise(q: object) -> None:
     with pytest.raises(InvalidInputError):
         ROBOT.forward_kinematics(q)  # type: ignore[arg-type]

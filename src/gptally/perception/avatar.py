@@ -195,12 +195,19 @@ class HumanAvatar:
 
         Raises:
             InvalidInputError: a keypoint (or velocity) is missing, not a 3-vector, NaN or
-                infinite. Use :class:`~gptally.perception.tracker.HumanTracker` for raw
-                detections: it holds the last good value instead.
+                infinite, or so large that the avatar would not be finite. Use
+                :class:`~gptally.perception.tracker.HumanTracker` for raw detections: it
+                holds the last good value instead.
         """
         kp = _frame("points", points)
         vel = None if velocities is None else _frame("velocities", velocities)
-        return cls.from_array(kp, vel, dimensions=dimensions)
+        avatar = cls.from_array(kp, vel, dimensions=dimensions)
+        shapes = avatar.shapes
+        # finite keypoints of absurd magnitude (say 1e308 m) overflow in the construction
+        if not (np.isfinite(shapes.a).all() and np.isfinite(shapes.b).all()
+                and np.isfinite(shapes.radius).all()):
+            raise InvalidInputError("points", kp, "magnitudes too large: the avatar is not finite")
+        return avatar
 
     @classmethod
     def from_array(
@@ -318,7 +325,12 @@ def _frame(argument: str, points: KeypointFrame) -> FloatArray:
     for row, name in enumerate(KEYPOINTS):
         if name not in points:
             raise InvalidInputError(argument, sorted(points), f"missing keypoint {name!r}")
-        value = np.asarray(points[name], dtype=np.float64)
+        try:
+            value = np.asarray(points[name], dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise InvalidInputError(
+                f"{argument}[{name!r}]", points[name], "expected (x, y, z)"
+            ) from error
         if value.shape != (3,):
             raise InvalidInputError(f"{argument}[{name!r}]", value, "expected (x, y, z)")
         out[row] = value

@@ -87,7 +87,9 @@ class PinholeIntrinsics:
                 raise ParameterError(name, getattr(self, name), "must be finite [px]")
         for name in ("width", "height"):
             value = getattr(self, name)
-            if value is not None and (not isinstance(value, int) or value <= 0):
+            if value is not None and (
+                not isinstance(value, int) or isinstance(value, bool) or value <= 0
+            ):
                 raise ParameterError(name, value, "must be a positive integer [px] or None")
         if not (_finite(self.min_depth) and _finite(self.max_depth)):
             raise ParameterError("min_depth", (self.min_depth, self.max_depth), "must be finite")
@@ -166,11 +168,15 @@ def deproject_masked(
         depth is NaN, infinite, 0 or outside ``[min_depth, max_depth]``, or its pixel is NaN,
         infinite or outside the image (when the image size is known).
     """
-    uu, vv, zz = np.broadcast_arrays(
-        np.asarray(u, dtype=np.float64),
-        np.asarray(v, dtype=np.float64),
-        np.asarray(depth, dtype=np.float64),
-    )
+    try:
+        uu, vv, zz = np.broadcast_arrays(
+            np.asarray(u, dtype=np.float64),
+            np.asarray(v, dtype=np.float64),
+            np.asarray(depth, dtype=np.float64),
+        )
+    except (TypeError, ValueError) as error:
+        reason = f"not numbers of one shape: {error}"
+        raise InvalidInputError("depth", (u, v, depth), reason) from error
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(uu) & np.isfinite(vv) & np.isfinite(zz)
         valid &= (zz >= intrinsics.min_depth) & (zz <= intrinsics.max_depth)

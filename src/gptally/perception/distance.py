@@ -256,7 +256,13 @@ def _robot_velocities(
 ) -> FloatArray:
     if not isinstance(arm, PointJacobianArm) or q is None:
         raise InvalidInputError("qd", qd, "robot velocity needs an arm with point_jacobian")
-    velocity = np.asarray(qd, dtype=np.float64)
+    try:
+        velocity = np.asarray(qd, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise InvalidInputError("qd", qd, "expected joint velocities") from error
+    q_shape = np.shape(q)
+    if velocity.shape != q_shape or not np.isfinite(velocity).all():
+        raise InvalidInputError("qd", qd, f"expected finite values of shape {q_shape}")
     batched = getattr(arm, "point_jacobians", None)
     if callable(batched):
         jac = np.asarray(batched(q, links, points))

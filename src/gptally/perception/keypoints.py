@@ -89,7 +89,10 @@ def keypoint_array(points: KeypointFrame) -> NDArray[np.float64]:
     out = np.full((len(KEYPOINTS), 3), np.nan)
     for row, name in enumerate(KEYPOINTS):
         if name in points:
-            value = np.asarray(points[name], dtype=np.float64)
+            try:
+                value = np.asarray(points[name], dtype=np.float64)
+            except (TypeError, ValueError) as error:
+                raise InvalidInputError(name, points[name], "expected a point (x, y, z)") from error
             if value.shape != (3,):
                 raise InvalidInputError(name, value, "expected a point (x, y, z)")
             out[row] = value

@@ -288,7 +288,10 @@ class HumanTracker:
             raw = frame.get(name)
             if raw is None:
                 continue
-            value = np.asarray(raw, dtype=np.float64)
+            try:
+                value = np.asarray(raw, dtype=np.float64)
+            except (TypeError, ValueError) as error:
+                raise InvalidInputError(name, raw, "expected a point (x, y, z)") from error
             if value.shape != (3,):
                 raise InvalidInputError(name, raw, "expected a point (x, y, z)")
             values[row] = value

@@ -263,7 +263,10 @@ class UR5e:
     # ------------------------------------------------------------- internals
     @staticmethod
     def _as_q(q: ArrayLike, name: str = "q") -> NDArray[np.float64]:
-        array = np.asarray(q, dtype=np.float64)
+        try:
+            array = np.asarray(q, dtype=np.float64)
+        except (TypeError, ValueError) as error:
+            raise InvalidInputError(name, q, "expected 6 joint values") from error
         if array.shape != (6,):
             raise InvalidInputError(name, q, f"expected shape (6,), got {array.shape}")
         # one dot product is cheaper than isfinite().all() and is NaN/inf iff an entry
