@@ -2,7 +2,8 @@
 
 * Every ``bash`` block of README.md and of the docs pages: each ``gptally ...`` command parses
   with the real parser (and its subcommand answers ``--help``); each ``python -m MODULE`` names an
-  importable module.
+  importable module. The README's ``gptally`` commands also run, offline, and must exit 0
+  (``simulate`` / ``sweep`` with a short simulated-time limit appended).
 * Every ``python`` block runs (offline; the blocks of one page share a namespace).
 * ``mkdocs.yml``'s navigation lists existing pages, every page is in it, and every relative link
   of a page points to an existing file. With mkdocs-material installed, ``mkdocs build --strict``
@@ -91,6 +92,34 @@ def test_readme_bash_blocks_name_real_commands() -> None:
     assert any(c[0] == "gptally" for c in found), "README should show a gptally command"
     for tokens in found:
         check_command(tokens)
+
+
+#: README commands that run minutes of simulated time: executed with a short time limit
+#: appended (the rest of the command exactly as written); their full runs are tested in
+#: tests/test_sim*.py.
+SHORTENED = {"simulate": ["--max-time", "2"], "sweep": ["--max-time", "1", "--jobs", "1"]}
+
+
+def test_readme_gptally_commands_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from gptally.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    for name in ("GPTALLY_BASE_URL", "OPENAI_BASE_URL", "GPTALLY_API_KEY", "OPENAI_API_KEY"):
+        monkeypatch.delenv(name, raising=False)
+    found = [c for b in blocks(ROOT / "README.md", "bash") for c in commands(b)]
+    ran = 0
+    for tokens in found:
+        if tokens[0] != "gptally":
+            continue
+        argv = tokens[1:] + SHORTENED.get(tokens[1], [])
+        code = main(argv)
+        out, err = capsys.readouterr()
+        assert code == 0, f"`{shlex.join(tokens)}` exited {code}: {err[-1000:]}"
+        assert out.strip(), f"`{shlex.join(tokens)}` printed nothing"
+        ran += 1
+    assert ran >= 2
 
 
 def test_readme_python_blocks_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
