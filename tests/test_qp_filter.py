@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -12,6 +13,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from gptally.errors import BackendNotInstalledError, InvalidInputError
+from gptally.perception import HumanAvatar, all_pairs
 from gptally.robot import JOINT_NAMES, LINK_NAMES, Barrier, FilterResult, SafetyFilter, UR5e
 from gptally.robot.qp_filter import QPBackendNotInstalledError
 
@@ -384,3 +386,48 @@ def test_any_model_with_the_public_surface_gives_the_same_answers(
     fresh = SafetyFilter(MODEL).filter(q, ref, pairs)
     assert generic.status == fresh.status
     np.testing.assert_allclose(generic.dq, fresh.dq, atol=1e-9)
+
+
+# A seated user across the table, 0.25 m farther back than in the perception tests.
+POSE = {
+    "nose": (1.1, 0.0, 0.65),
+    "left_shoulder": (1.15, -0.2, 0.45),
+    "right_shoulder": (1.15, 0.2, 0.45),
+    "left_elbow": (1.0, -0.25, 0.25),
+    "right_elbow": (1.0, 0.25, 0.25),
+    "left_wrist": (0.8, -0.2, 0.12),
+    "right_wrist": (0.8, 0.2, 0.12),
+    "left_hip": (1.2, -0.15, -0.05),
+    "right_hip": (1.2, 0.15, -0.05),
+}
+
+
+def _reach_for_the_hand(use_filter: bool, steps: int = 300) -> list[float]:
+    """Closed loop at 500 Hz: the reference drives the TCP at 0.5 m/s into the right
+    hand; barriers from every link's closest pair (UR5e + avatar, end to end)."""
+    avatar = HumanAvatar.from_keypoints(POSE)
+    hand = avatar.capsules().a[avatar.part_index("right_hand")]
+    flt = SafetyFilter(MODEL)
+    q = np.array(MODEL.home)
+    distances = []
+    for _ in range(steps):
+        pairs = all_pairs(MODEL, q, avatar)
+        distances.append(min(p.signed_distance for p in pairs))
+        towards = hand - MODEL.tcp_position(q)
+        ref = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ (0.5 * towards / np.linalg.norm(towards))
+        if use_filter:
+            result = flt.filter(q, ref, [Barrier.from_pair(p) for p in pairs])
+            assert result.found, result.reason
+            ref = result.dq
+        q = q + ref * flt.dt
+    return distances
+
+
+def test_end_to_end_the_arm_never_closes_in_faster_than_the_barrier_allows() -> None:
+    free = _reach_for_the_hand(use_filter=False)
+    assert free[0] > 0.15 and min(free) < 0.0  # unfiltered, the gripper hits the hand
+    filtered = _reach_for_the_hand(use_filter=True)
+    assert min(filtered) >= FILTER.d_min
+    # every step: d(k+1) - d(k) >= -gamma (d(k) - d_min) dt, up to second-order terms
+    for before, after in itertools.pairwise(filtered):
+        assert after - before >= -FILTER.gamma * (before - FILTER.d_min) * FILTER.dt - 1e-6

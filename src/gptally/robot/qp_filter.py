@@ -152,7 +152,7 @@ class Barrier(NamedTuple):
 
     A ``NamedTuple`` (cheap to build every control cycle). From a
     :class:`gptally.perception.distance.ClosestPair` ``p`` (whose normal points from the
-    robot to the person)::
+    robot to the person), :meth:`from_pair` builds::
 
         Barrier(p.robot_capsule, p.robot_point, -p.normal, p.signed_distance,
                 p.human_velocity)
@@ -175,6 +175,20 @@ class Barrier(NamedTuple):
     normal: NDArray[np.float64]
     distance: float
     human_velocity: NDArray[np.float64] | None = None
+
+    @classmethod
+    def from_pair(cls, pair: Any) -> Barrier:
+        """The barrier of a :class:`gptally.perception.distance.ClosestPair` (or any
+        record with ``robot_capsule``, ``robot_point``, ``normal`` from the robot to the
+        person, ``signed_distance`` and ``human_velocity``), e.g.
+        ``[Barrier.from_pair(p) for p in all_pairs(arm, q, avatar)]``."""
+        return cls(
+            pair.robot_capsule,
+            pair.robot_point,
+            -pair.normal,
+            pair.signed_distance,
+            pair.human_velocity,
+        )
 
 
 class FilterResult(NamedTuple):
