@@ -247,3 +247,34 @@ def test_coal_engine_agrees_with_numpy(ur5e) -> None:  # type: ignore[no-untyped
         engine.set_avatar(Capsules.spheres([[1.0, 0, 0]], [0.1], ["x"]))
     with pytest.raises(UntrustedHumanError):
         engine.set_avatar(HumanTracker().state())
+    ends = np.full((8, 3), math.nan)
+    nan_parts = Capsules(ends, ends, np.full(8, 0.1), PARTS)  # unchecked constructor
+    with pytest.raises(InvalidInputError, match="NaN"):
+        engine.set_avatar(nan_parts)
+
+
+@pytest.mark.parametrize("offset", [0.2, 0.1, 0.08, 0.05, 0.02])
+def test_coal_and_numpy_agree_when_overlapping(ur5e, offset) -> None:  # type: ignore[no-untyped-def]
+    """The barrier's direction comes from the normal: it must point from the robot to the
+    person on both paths, also when the primitives overlap (signed distance < 0)."""
+    from gptally.perception import CoalDistance
+
+    q = np.array(ur5e.home)
+    caps = ur5e.capsules(q)
+    axis = caps.b[6] - caps.a[6]
+    side = np.cross(axis, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    centre = 0.5 * (caps.a[6] + caps.b[6]) + offset * side  # beside the gripper
+    # one sphere there, the other parts far away
+    centres = centre + np.outer(np.arange(8), [0.0, 0.0, 3.0])
+    person = Capsules.spheres(centres, [0.05] * 8, list(PARTS))
+    engine = CoalDistance(ur5e)
+    engine.set_avatar(person)
+    fast = engine.closest(q)
+    slow = closest_distance(ur5e, q, person)
+    expected = offset - 0.05 - ur5e.gripper_radius
+    assert fast.robot_link == slow.robot_link == "gripper"
+    assert fast.signed_distance == pytest.approx(expected, abs=1e-9)
+    assert slow.signed_distance == pytest.approx(expected, abs=1e-9)
+    np.testing.assert_allclose(fast.normal, side, atol=1e-9)
+    np.testing.assert_allclose(slow.normal, side, atol=1e-9)

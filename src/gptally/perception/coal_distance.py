@@ -195,7 +195,8 @@ class CoalDistance:
         """Place the avatar's parts (call at the perception rate, not every cycle).
 
         Raises:
-            InvalidInputError: the avatar does not have ``parts`` capsules.
+            InvalidInputError: the avatar does not have ``parts`` capsules, or they are
+                not finite (the previous avatar is kept).
             UntrustedHumanError: a tracker state that is not trustworthy (the previous
                 avatar is kept; the caller must stop the arm).
         """
@@ -206,6 +207,12 @@ class CoalDistance:
             raise InvalidInputError(
                 "avatar", len(capsules), f"the engine was built for {self._parts} parts"
             )
+        if not (
+            np.isfinite(capsules.a).all()
+            and np.isfinite(capsules.b).all()
+            and np.isfinite(capsules.radius).all()
+        ):
+            raise InvalidInputError("avatar", capsules, "contains NaN or infinite values")
         objects = self._geometry.geometryObjects
         rotations, centres, lengths = _segment_frames(
             np.asarray(capsules.a, dtype=np.float64), np.asarray(capsules.b, dtype=np.float64)
