@@ -18,8 +18,9 @@ server's ``Retry-After`` (``retry-after-ms``) when it sends one, and never more 
 Time bound: every attempt is abandoned after ``timeout_s``. With ``asyncio`` this is a hard
 deadline over the whole attempt. The blocking client applies ``timeout_s`` to connecting,
 sending and to every network read, and checks the attempt's deadline between reads, so
-only a server that trickles its answer byte by byte can hold a blocking attempt for up to
-about ``2 * timeout_s``. The whole call therefore ends within
+only a server that trickles its answer byte by byte, or one that is slow both to accept the
+connection and to answer, can hold a blocking attempt for up to about ``2 * timeout_s``
+(use the ``async`` methods for a hard deadline). The whole call therefore ends within
 :attr:`OpenAICompatibleProvider.max_elapsed_s` ``= (max_retries + 1) * (timeout_s +
 ATTEMPT_OVERHEAD_S) + max_retries * max_backoff_s`` (plus that trickle allowance for
 blocking calls). :data:`ATTEMPT_OVERHEAD_S` is the client's own allowance per attempt: the
