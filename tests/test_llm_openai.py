@@ -232,13 +232,19 @@ def test_the_transport_is_loaded_when_the_provider_is_built() -> None:
     # httpx loads its transport (httpcore, 0.1-0.25 s on a busy machine) with the first
     # client; the provider does it when built, so no request pays for it inside its timeout.
     # A fresh interpreter, because pytest's plugins have already imported it here.
+    # Likewise anyio's asyncio backend, loaded with the async client, outside the deadline.
     code = (
-        "import sys; from gptally.llm.provider import OpenAICompatibleProvider as P; "
-        "before = 'httpcore' in sys.modules; P(base_url='http://127.0.0.1:9/v1'); "
-        "print(before, 'httpcore' in sys.modules)"
+        "import asyncio, sys; from gptally.llm.provider import OpenAICompatibleProvider as P\n"
+        "before = 'httpcore' in sys.modules; p = P(base_url='http://127.0.0.1:9/v1')\n"
+        "print(before, 'httpcore' in sys.modules)\n"
+        "backend = 'anyio._backends._asyncio'\n"
+        "async def main():\n"
+        "    before = backend in sys.modules; p._async_client()\n"
+        "    print(before, backend in sys.modules); await p.aclose()\n"
+        "asyncio.run(main())\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["False", "True"]
+    assert out.stdout.split() == ["False", "True", "False", "True"]
 
 
 @pytest.mark.parametrize(

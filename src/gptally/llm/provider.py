@@ -27,8 +27,9 @@ blocking calls). :data:`ATTEMPT_OVERHEAD_S` is the client's own allowance per at
 time an attempt or a backoff sleep may overrun its nominal length because the client
 encodes, decodes and is woken up late by a busy scheduler. It is an allowance, not a
 measured worst case; ``benchmarks/llm_overhead.py`` measures the real overhead (about a
-millisecond on loopback). The HTTP transport is loaded when the provider is built, so the
-first request does not pay for that import.
+millisecond on loopback). The HTTP transport is loaded when the provider is built and
+anyio's asyncio backend when the async client is created, so the first request does not
+spend its timeout on those imports.
 
 Secrets: the API key is sent as ``Authorization: Bearer ...``. It never appears in ``repr``,
 logs or error messages; response bodies quoted in errors have it masked.
@@ -43,6 +44,7 @@ import math
 import os
 import random
 import ssl
+import sys
 import threading
 import time
 from collections.abc import Mapping
@@ -136,6 +138,23 @@ def _load_transport() -> None:
         if not _TRANSPORT_LOADED:
             httpx.HTTPTransport(verify=context).close()
             _TRANSPORT_LOADED = True
+
+
+def _load_async_backend() -> None:
+    """Load anyio's asyncio backend (httpx's async networking) outside any deadline.
+
+    anyio imports it at the first network operation, which would otherwise spend 50-80 ms
+    of a busy machine inside the first async attempt's hard deadline. Call from a running
+    event loop.
+    """
+    if "anyio._backends._asyncio" in sys.modules:
+        return
+    try:
+        import anyio
+
+        anyio.current_time()  # resolves (imports) the running loop's backend
+    except Exception:  # best effort: the request itself will load it
+        logger.debug("could not preload anyio's asyncio backend", exc_info=True)
 
 
 def resolve_base_url(base_url: str | None = None) -> str:
@@ -382,6 +401,7 @@ class OpenAICompatibleProvider:
                 timeout=self._timeout(), follow_redirects=False, verify=self._ssl
             )
             self._aloop = loop
+            _load_async_backend()
         return self._aclient
 
     def close(self) -> None:
