@@ -60,6 +60,38 @@ def test_table_5_1_is_the_thesis_table() -> None:
     assert table_5_1_reported_rmse() == 0.144
 
 
+def test_package_data_is_the_thesis_number_by_number() -> None:
+    # transcribed independently from the thesis (Tables 5.1, 5.6-5.8 and 5.9)
+    gpt4 = [0.0, 0.5, 0.8, 0.8, 1.0, 1.0, 1.5, 1.2, 1.2, 1.2, 1.5, 2.0]
+    mean = [0.18, 0.48, 0.60, 0.82, 1.01, 1.03, 1.25, 1.32, 1.38, 1.40, 1.56, 1.89]
+    std = [0.30, 0.25, 0.23, 0.33, 0.10, 0.24, 0.31, 0.30, 0.18, 0.15, 0.34, 0.19]
+    rows = table_5_1()
+    assert [r.gpt4 for r in rows] == gpt4
+    assert [r.user_mean for r in rows] == mean and [r.user_std for r in rows] == std
+    # Prompt 3's answers: 1 wait, 2 withdraw, 3 change objective; picking then placing,
+    # bands < 0.2 / 0.2-0.4 / > 0.4 m, Layouts 1-4 within each band
+    printed = {
+        "no_condition": "1111 3323 3323 1111 2222 2222",
+        "ambiguous": "1111 3313 3323 1111 1111 2222",
+        "contradictory": "1113 3323 3333 1111 2222 2222",
+    }
+    for name, table in emergent_tables().items():
+        assert "".join(str(int(d)) for d in table.decisions) == printed[name].replace(" ", "")
+    table_5_9 = [
+        ("Take a block on the left", 0.0, 0.027),
+        ("Take a cube on the right", 0.0, 0.030),
+        ("Take a block on the right and close to me", 0.1, 0.005),
+        ("Take a block close to me", 0.0, 0.001),
+        ("Take a block far from me", 0.1, 0.033),
+        ("Take a block between me and the robot", 0.0, 0.004),
+        ("Take a block close to the robot", 0.0, 0.012),
+        ("Take a block far from the robot", 0.22, 0.032),
+        ("Take one of the furthest block from the robot", 0.4, 0.052),
+    ]
+    cases = objective_table().cases
+    assert [(c.prompt, c.thesis_error_m, c.thesis_var_m2) for c in cases] == table_5_9
+
+
 def test_emergent_tables_follow_the_order_of_the_24_states() -> None:
     tables = emergent_tables()
     assert tuple(tables) == EMERGENT_RUNS
