@@ -123,6 +123,9 @@ def test_cli_flags_are_shared(llm_server: LoopbackServer) -> None:
     assert llm.timeout_s == 30.0
     llm.close()
     assert "--llm SPEC" in parser.format_help()
+    assert "--llm-timeout" not in parser.format_help()  # only where the command reads it
+    parser = argparse.ArgumentParser()
+    add_llm_arguments(parser, timeout=True)
     timed = llm_from_args(parser.parse_args(["--llm", "openai:m", "--llm-timeout", "0.5"]))
     assert isinstance(timed, OpenAICompatibleLLM) and timed.timeout_s == 0.5
     timed.close()

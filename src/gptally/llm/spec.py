@@ -171,8 +171,14 @@ register_llm_spec("replay", _replay_spec)
 register_llm_spec("local", _local)
 
 
-def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add ``--llm SPEC`` (default ``offline``), ``--base-url URL`` and ``--llm-timeout S``."""
+def add_llm_arguments(parser: argparse.ArgumentParser, *, timeout: bool = False) -> None:
+    """Add ``--llm SPEC`` (default ``offline``) and ``--base-url URL`` to ``parser``.
+
+    Args:
+        parser: the command's parser.
+        timeout: also add ``--llm-timeout S`` (the per-attempt timeout of ``openai:``), for
+            commands that build their backend with :func:`llm_from_args`, which reads it.
+    """
     parser.add_argument(
         "--llm",
         metavar="SPEC",
@@ -186,6 +192,8 @@ def add_llm_arguments(parser: argparse.ArgumentParser) -> None:
         help="OpenAI-compatible server URL including /v1 for --llm openai:MODEL "
         "(default: $GPTALLY_BASE_URL, $OPENAI_BASE_URL, then https://api.openai.com/v1)",
     )
+    if not timeout:
+        return
     parser.add_argument(
         "--llm-timeout",
         metavar="S",
