@@ -189,8 +189,12 @@ class ObjectiveReport:
         lines.append(markdown_table(header, rows))
         lines.append("")
         lines.append(
-            f"Mean error {fmt(self.mean_error_m, 3)} m over {len(self.scored)} scored, "
-            f"{self.exact}/{len(self.rows)} exact "
+            (
+                f"Mean error {fmt(self.mean_error_m, 3)} m over {len(self.scored)} scored, "
+                if self.scored
+                else "No block scored, "
+            )
+            + f"{self.exact}/{len(self.rows)} exact "
             f"(gptally's geometric ground truth); GPT-4 in Table 5.9: mean "
             f"{fmt(self.thesis_mean_error_m, 3)} m, "
             f"{sum(r.case.thesis_error_m == 0.0 for r in self.rows)}/{len(self.rows)} exact "
