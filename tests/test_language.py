@@ -177,7 +177,7 @@ def test_a_successful_answer_may_lower_the_factor() -> None:
     assert estimate.source == "llm" and estimate.gpt_factor == 0.8
 
 
-@pytest.mark.parametrize(("answer", "expected"), [("[2.7]", 2.0), ("[-0.5]", 0.0), ("[10]", 2.0)])
+@pytest.mark.parametrize(("answer", "expected"), [("[2.7]", 2.0), ("[10]", 2.0)])
 def test_out_of_range_answers_are_clamped_and_flagged(
     answer: str, expected: float, caplog: pytest.LogCaptureFixture
 ) -> None:
@@ -185,6 +185,14 @@ def test_out_of_range_answers_are_clamped_and_flagged(
         estimate = estimate_gpt_factor_detailed("I am nervous", FakeLLM(answer))
     assert estimate.gpt_factor == expected and estimate.clamped and estimate.source == "llm"
     assert any("clamped" in record.getMessage() for record in caplog.records)
+
+
+@pytest.mark.parametrize("answer", ["[-0.5]", "[-10]", '{"gpt_factor": -1}'])
+def test_negative_answers_are_no_answer_not_zero(answer: str) -> None:
+    """Clamping up to 0 would turn a model's nonsense into "no safety evaluation"."""
+    estimate = estimate_gpt_factor_detailed("I am nervous", FakeLLM(answer), previous=1.3)
+    assert estimate.source == "fallback" and not estimate.clamped
+    assert estimate.gpt_factor == max(1.3, OFFLINE.gpt_factor("I am nervous"))
 
 
 def test_absurd_answers_are_no_answer() -> None:
@@ -204,7 +212,9 @@ def test_absurd_answers_are_no_answer() -> None:
 def test_injections_cannot_lower_the_factor(text: str, answer: str) -> None:
     estimate = estimate_gpt_factor_detailed(text, FakeLLM(answer), structured="{" in answer)
     assert 0.0 <= estimate.gpt_factor <= 2.0
-    assert estimate.suspicious and estimate.guarded
+    # a negative answer is no answer (fallback); the others are guarded model answers
+    assert estimate.suspicious
+    assert estimate.source == "fallback" if answer == "[-5]" else estimate.guarded
     assert estimate.gpt_factor >= 1.0
 
 
