@@ -191,15 +191,12 @@ def test_commanded_speed_never_exceeds_si_or_the_floor(offset, velocity, gpt) ->
         q = arm.joint_state().q
         pair = system._engine.closest(q)
         ee = MODEL.tcp_position(q)
-        v_nom = system._nominal_velocity(system.task.command(ee, t).target, 0.1, ee)
-        v_r = (
-            v_nom
-            if pair.robot_capsule in (5, 6)
-            else (
-                MODEL.point_jacobian(q, pair.robot_capsule, pair.robot_point)
-                @ system._joint_velocity(q, v_nom)
-            )
-        )
+        v_nom = np.array(system._nominal(system.task.command(ee, t).target, 0.1, ee))
+        if pair.robot_capsule in (5, 6):  # flange-fixed: moves with the commanded TCP
+            v_r = v_nom
+            assert np.allclose(system.last_robot_velocity, v_nom)
+        else:
+            v_r = np.array(system.last_robot_velocity)
         v_h = pair.human_velocity
         si = safety_index(pair.human_point, pair.robot_point, v_h, v_r, gpt_factor=gpt)
         assert scale <= speed_scale(si) + 1e-12

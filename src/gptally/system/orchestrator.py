@@ -271,6 +271,7 @@ class GPTally:
         self.last_limited_by = "none"
         self.last_human_part = ""
         self.last_ee_speed = 0.0
+        self.last_robot_velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ public
     @property
@@ -380,7 +381,8 @@ class GPTally:
             self._snap = snap
 
         model = self.model
-        q = robot.joint_state().q
+        js = robot.joint_state()
+        q = js.q
         ee = model.tcp_position(q)
         self._apply_objective_request(now, ee)
 
@@ -388,6 +390,7 @@ class GPTally:
         qdot: NDArray[np.float64] | None = None
         cmd = self.task.command(ee, now)
         pair = self._engine.closest(q)
+        v_nom: tuple[float, float, float] = (0.0, 0.0, 0.0)
         if withdrawing:
             wstep = self._withdrawal.step(
                 q, pair.human_point, self._period, robot_point=pair.robot_point
@@ -400,22 +403,35 @@ class GPTally:
                 withdrawing = False
             else:
                 qdot = wstep.qdot
-                v_nom = wstep.velocity
+                v_nom = _point(wstep.velocity)
         if not withdrawing:
-            v_nom = self._nominal_velocity(cmd.target, cmd.speed, ee)
+            v_nom = self._nominal(cmd.target, cmd.speed, ee)
+        vx, vy, vz = v_nom
         # velocity of the robot witness point under the commanded (unscaled) motion
         if pair.robot_capsule in _FLANGE_CAPSULES:
-            v_r = v_nom
+            v_r = v_nom  # orientation held: every flange-fixed point moves with the TCP
         else:
-            dq = qdot if qdot is not None else self._joint_velocity(q, v_nom)
-            v_r = model.point_jacobian(q, pair.robot_capsule, pair.robot_point) @ dq
+            if qdot is not None:
+                dq = qdot
+            elif self.last_scale > 0.05 and self._mode == _TASK:
+                # the arm's own joint velocity of the last cycle, unscaled (one cycle old)
+                dq = js.dq * (1.0 / self.last_scale)
+            else:
+                dq = self._joint_velocity(q, np.array(v_nom))
+            jac = model.point_jacobian(q, pair.robot_capsule, pair.robot_point)
+            v_r = _point(jac @ dq)
         v_h = pair.human_velocity
         si = self._safety_index(
             pair.human_point, pair.robot_point, _ZERO3 if v_h is None else v_h, v_r, g
         )
-        n = pair.normal
-        toward = float(v_r @ n)
-        human_toward = None if v_h is None else -float(v_h @ n)
+        nx, ny, nz = pair.normal.tolist()
+        rx, ry, rz = v_r
+        toward = rx * nx + ry * ny + rz * nz
+        if v_h is None:
+            human_toward = None
+        else:
+            hx, hy, hz = v_h.tolist()
+            human_toward = -(hx * nx + hy * ny + hz * nz)
         separation = (SeparationPair(pair.distance, toward, human_toward),)
         if withdrawing:
             # Alg. 5 line 7: the withdrawal moves away; only the hard floor may restrict it
@@ -450,12 +466,12 @@ class GPTally:
 
         if self._mode == _WITHDRAWING and qdot is not None:
             robot.command_joint_velocity(qdot, scale)
-            ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
+            ee_speed = math.sqrt(vx * vx + vy * vy + vz * vz) * scale
         elif self.qp_filter is not None and scale > 0.0:
-            ee_speed = self._command_filtered(now, q, v_nom, scale, pair)
+            ee_speed = self._command_filtered(now, q, np.array(v_nom), scale, pair)
         else:
             robot.command_cartesian_velocity(v_nom, scale)
-            ee_speed = math.sqrt(float(v_nom @ v_nom)) * scale
+            ee_speed = math.sqrt(vx * vx + vy * vy + vz * vz) * scale
 
         if now >= self._next_world:
             self._next_world = now + cfg.world_period
@@ -469,6 +485,7 @@ class GPTally:
         self.last_limited_by = limited
         self.last_human_part = pair.human_part
         self.last_ee_speed = ee_speed
+        self.last_robot_velocity = v_r
         self._account(
             now,
             si,
@@ -487,7 +504,7 @@ class GPTally:
         human: NDArray[np.float64],
         robot: NDArray[np.float64],
         v_h: NDArray[np.float64],
-        v_r: NDArray[np.float64],
+        v_r: tuple[float, float, float],
         g: float,
     ) -> float:
         """:func:`gptally.safety_index.safety_index_or_stop` without its warning filter.
@@ -545,18 +562,21 @@ class GPTally:
         self._account(now, 0.0, 1.0, self.last_distance, 0.0, 0.0, g, -1, _LIMIT["watchdog"])
         return 0.0
 
-    def _nominal_velocity(
+    def _nominal(
         self, target: NDArray[np.float64] | None, speed: float, ee: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
+    ) -> tuple[float, float, float]:
+        """The commanded TCP velocity toward ``target`` [m/s], slowing over the last
+        ``speed / position_gain`` metres (plain floats: cheaper than 3-element arrays)."""
         if target is None or speed <= 0.0:
-            return _ZERO3
-        error = target - ee
-        distance = math.sqrt(float(error @ error))
+            return (0.0, 0.0, 0.0)
+        tx, ty, tz = target.tolist()
+        ex, ey, ez = ee.tolist()
+        dx, dy, dz = tx - ex, ty - ey, tz - ez
+        distance = math.sqrt(dx * dx + dy * dy + dz * dz)
         if distance < 1e-6:
-            return _ZERO3
-        v = min(speed, self.config.position_gain * distance)
-        out: NDArray[np.float64] = error * (v / distance)
-        return out
+            return (0.0, 0.0, 0.0)
+        v = min(speed, self.config.position_gain * distance) / distance
+        return (dx * v, dy * v, dz * v)
 
     def _command_filtered(
         self,
