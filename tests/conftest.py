@@ -29,3 +29,14 @@ def clean_llm_env(monkeypatch: pytest.MonkeyPatch) -> pytest.MonkeyPatch:
     for name in ("GPTALLY_BASE_URL", "OPENAI_BASE_URL", "GPTALLY_API_KEY", "OPENAI_API_KEY"):
         monkeypatch.delenv(name, raising=False)
     return monkeypatch
+
+
+@pytest.fixture(autouse=True)
+def _isolated_llm_specs() -> Iterator[None]:
+    """Undo ``register_llm_spec`` calls (a docs example registers one) after every test."""
+    from gptally.llm import spec
+
+    saved = dict(spec._REGISTRY)
+    yield
+    spec._REGISTRY.clear()
+    spec._REGISTRY.update(saved)
