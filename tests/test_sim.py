@@ -339,11 +339,17 @@ def test_change_objective_only_while_going_for_a_block() -> None:
     cmd = task.command(np.array([0.25, 0.3, 0.22]), 0.0)
     assert cmd.objective == other.position
     assert layout.robot_cubes[0] in [b.position for b in task.remaining_blocks()]
-    # carry the cube: now it is placing, and the objective cannot change
-    ee = np.array((*other.position[:2], layout.grasp_height))
-    for k in range(200):
-        task.command(ee, 1.0 + k * 0.01)
-    assert task.command(ee, 5.0).action.value == "placing"
+    # carry the cube: an ideal arm at every waypoint; once gripped it is placing
+    t = 1.0
+    while task.waypoint is not None and task.waypoint.kind != "grip":
+        wp = task.waypoint
+        assert wp.target is not None
+        task.command(np.array(wp.target), t)
+        t += 0.01
+    for _ in range(100):
+        cmd = task.command(np.array((*other.position[:2], layout.grasp_height)), t)
+        t += 0.01
+    assert cmd.action.value == "placing"
     assert not task.change_objective(task.remaining_blocks()[0])
 
 
@@ -351,7 +357,7 @@ def test_handover_needs_the_gripper_held_within_the_handover_distance() -> None:
     layout = get_layout(3)
     task = StackingTask(layout)
     palm = np.array(task.palm())
-    far = [*palm, 0.0, 0.0, layout.handover_height + 0.2]
+    far = palm + np.array([0.0, 0.0, layout.handover_height + 0.2])
     # go through the pick
     ee = np.array([*layout.robot_cubes[0][:2], layout.travel_height])
     t = 0.0
