@@ -46,7 +46,8 @@ def minimum_jerk(s: float) -> float:
         return 0.0
     if s >= 1.0:
         return 1.0
-    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+    value = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+    return value if value < 1.0 else 1.0  # rounding can overshoot by an ulp near s = 1
 
 
 @dataclass(frozen=True)
