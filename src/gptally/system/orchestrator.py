@@ -19,7 +19,15 @@ anything:
 
 The SI is evaluated with the *commanded* (unscaled) velocity, as in Alg. 2 and the
 calibration of ``docs/safety_index.md``: the arm's own slowing down does not make the
-situation look safer. The slow loop (:class:`~gptally.system.language_loop.LanguageLoop`)
+situation look safer. The robot witness point's velocity is the commanded TCP velocity
+when the point lies on the flange-fixed capsules (wrist 3, gripper; the orientation is
+held, so they translate with the TCP); on any other link it is the point Jacobian times the
+arm's joint velocity of the previous cycle divided by the scale applied then (one cycle,
+2 ms, old), or the damped least-squares joint velocity of the command when the arm was
+(nearly) stopped. SI and the ISO/TS 15066 floor are evaluated on the closest arm/person
+pair over all links (surface to surface); the time series' distance is that pair's.
+
+The slow loop (:class:`~gptally.system.language_loop.LanguageLoop`)
 does all language work and publishes validated, immutable records; the fast loop reads them
 with one attribute access.
 """
