@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -212,8 +213,24 @@ def test_sweep_json_and_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert run["layout"] == 3 and run["thesis"]["completed"] is False
     assert "| 3 | 1 |" in (tmp_path / "sweep.md").read_text()
     assert (
-        main(["sweep", "--layouts", "1", "--gpt-factors", "0.5", "--max-time", "1", "--jobs", "1"])
+        main(
+            [
+                "sweep",
+                "--layouts",
+                "1",
+                "--gpt-factors",
+                "0.5",
+                "--max-time",
+                "1",
+                "--jobs",
+                "1",
+                "--out",
+                str(tmp_path / "default"),
+            ]
+        )
         == 0
     )
     captured = capsys.readouterr()
     assert "50.3" in captured.out and "1/1" in captured.err
+    if importlib.util.find_spec("matplotlib") is not None:
+        assert (tmp_path / "default" / "layout1.png").stat().st_size > 1000

@@ -7,6 +7,8 @@ Examples::
 
     gptally sweep
     gptally sweep --layouts 1 3 --gpt-factors 0.5 1.0 1.5 2.0 --out results/ --json
+
+The table and figures go to ``--out`` (default ``gptally-sweep/``).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from gptally.errors import ConfigError, InvalidInputError
+from gptally.errors import BackendNotInstalledError, ConfigError, InvalidInputError
 from gptally.sim.layouts import LAYOUTS
 from gptally.sim.runner import SimulationConfig, SimulationResult, check_gpt_factor
 from gptally.sim.sweep import DEFAULT_GPT_FACTORS, run_sweep, sweep_table
@@ -69,8 +71,8 @@ def register(subparsers: Any) -> None:
     parser.add_argument(
         "--out",
         metavar="DIR",
-        default=None,
-        help="write layout<N>.png (Figs. 5.2-5.5) and sweep.md here",
+        default="gptally-sweep",
+        help="write layout<N>.png (Figs. 5.2-5.5) and sweep.md here (default: %(default)s)",
     )
     parser.add_argument("--no-plots", action="store_true", help="do not draw the figures")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -135,11 +137,14 @@ def run(args: argparse.Namespace) -> int:
         if not args.no_plots:
             from gptally.sim.plots import layout_figure
 
-            for n in args.layouts:
-                runs = [r for r in results if r.layout == n]
-                path = out_dir / f"layout{n}.png"
-                layout_figure(runs, path, title=f"Layout {n} (simulated)")
-                figures.append(str(path))
+            try:
+                for n in args.layouts:
+                    runs = [r for r in results if r.layout == n]
+                    path = out_dir / f"layout{n}.png"
+                    layout_figure(runs, path, title=f"Layout {n} (simulated)")
+                    figures.append(str(path))
+            except BackendNotInstalledError as error:
+                print(f"gptally sweep: no figures: {error}", file=sys.stderr)
     if args.json:
         rows = []
         for r in results:
