@@ -450,3 +450,29 @@ def test_no_answers_are_explained() -> None:
     assert report.notes and report.notes[0].startswith("24 of 24 decisions gave no answer")
     assert report.to_dict()["notes"] == list(report.notes)
     assert evaluate_decider(_Always(W), suite).notes == ()
+
+
+class _Raising(Decider):
+    kind = "raising"
+
+    def decide(self, context: DecisionContext) -> DecisionOutcome:
+        raise RuntimeError("a bug in somebody's decider")
+
+
+def test_a_failed_model_compilation_is_no_answer_in_every_state() -> None:
+    from gptally.llm.testing import FunctionLLM
+
+    text = "Always wait when picking. Otherwise always withdraw."
+    suite = Suite("s", (SuiteEntry(text, text, "a"),))
+    report = evaluate_decider(PolicyDecider(FunctionLLM(lambda m, s: "not json")), suite)
+    condition = report.suites[0].conditions[0]
+    assert condition.compile_failed and condition.no_answer == 24
+    assert condition.predictions == (None,) * 24 and condition.balanced_accuracy == 0.0
+    assert "could not compile" in condition.no_answer_reason
+    assert report.compile_failures == (("s", "a"),) and report.median_latency_s is None
+    assert any("could not compile 1 condition(s) (s/a)" in n for n in report.notes)
+    # the offline compiler's own reading is the method's answer, never "no answer"
+    offline = evaluate_decider(PolicyDecider(), suite).suites[0].conditions[0]
+    assert not offline.compile_failed and offline.no_answer == 0
+    raising = evaluate_decider(_Raising(), suite).suites[0].conditions[0]
+    assert raising.no_answer == 24 and "RuntimeError" in raising.no_answer_reason

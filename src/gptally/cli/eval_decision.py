@@ -1,15 +1,19 @@
 """``gptally eval``: the evaluation commands, and ``gptally eval decision``.
 
 ``gptally eval decision [--suite paraphrasing|adjustment|scalability|FILE]... [--decider
-llm|policy|context] [--llm SPEC] [--base-url URL] [--json]`` runs a decider over the 24
-states of Section 4.4 for every condition of the suites (default: the three built-in
-Appendix 8.3 suites) and prints the balanced accuracy per suite and overall (Table 5.5),
-per-condition accuracies, contradictory/uncovered state counts and the median latency.
-A FILE is a JSON list of ``{"condition": "...", "reference": "..."}``: the decider gets
-``condition``; the labels come from ``reference`` in the canonical grammar
-(:mod:`gptally.decision.reference`). The default decider is the offline PolicyDecider (no
-network); ``--decider policy --llm SPEC`` compiles conditions with the model in structured
-mode; ``--decider llm --llm SPEC`` asks Prompt 3 at every state.
+llm|policy|context] [--llm SPEC] [--base-url URL] [--json] [--out DIR] [--concurrency N]
+[--no-progress] [--strict]`` runs a decider over the 24 states of Section 4.4 for every
+condition of the suites (default: the three built-in Appendix 8.3 suites) and prints the
+balanced accuracy per suite and overall beside Table 5.5, per-condition accuracies,
+contradictory/uncovered state counts and the median latency (Markdown; ``--json``: one
+object, see :meth:`gptally.eval.decision.DecisionReport.to_dict`). A FILE is a JSON list of
+``{"condition": "...", "reference": "..."}``: the decider gets ``condition``; the labels come
+from ``reference`` in the canonical grammar (:mod:`gptally.decision.reference`). The default
+decider is the offline PolicyDecider (no network); ``--decider policy --llm SPEC`` compiles
+conditions with the model in structured mode; ``--decider llm --llm SPEC`` asks Prompt 3 at
+every state. The shared flags and the exit status are those of
+:mod:`gptally.eval.cli_support`: failures are *no answer* (a condition the model could not
+compile: its 24 states), and only ``--strict`` turns them into exit status 1.
 
 Adding another ``gptally eval`` subcommand
 ------------------------------------------
@@ -32,7 +36,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import pkgutil
 import sys
 from collections.abc import Callable
@@ -91,6 +94,8 @@ def _help(parser: argparse.ArgumentParser) -> int:
 
 
 def _configure_decision(parser: argparse.ArgumentParser) -> None:
+    from gptally.eval.cli_support import add_common_arguments
+
     parser.add_argument(
         "--suite",
         action="append",
@@ -105,84 +110,31 @@ def _configure_decision(parser: argparse.ArgumentParser) -> None:
         help="policy: compile once, evaluate exactly (default; offline unless --llm); "
         "llm: Prompt 3 at every state (needs --llm); context: Prompt 3's rules, no condition",
     )
-    try:
-        from gptally.llm.spec import add_llm_arguments
-    except ImportError:  # pragma: no cover - the llm package ships with gptally
-        parser.add_argument("--llm", metavar="SPEC", default="offline")
-        parser.add_argument("--base-url", metavar="URL", default=None)
-    else:
-        add_llm_arguments(parser)
-    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    add_common_arguments(parser)
     parser.set_defaults(func=run_decision)
-
-
-def _llm(args: argparse.Namespace) -> Any:
-    spec = getattr(args, "llm", "offline")
-    if spec in (None, "offline"):
-        return None
-    from gptally.llm.spec import llm_from_args
-
-    return llm_from_args(args)
 
 
 def run_decision(args: argparse.Namespace) -> int:
     """Run the decision evaluation; returns the exit code."""
-    from gptally.decision import (
-        BUILTIN_SUITES,
-        ContextRulesDecider,
-        Decider,
-        LLMDecider,
-        PolicyDecider,
-        evaluate_decider,
-    )
+    from gptally.decision import BUILTIN_SUITES
+    from gptally.eval.cli_support import finish, resolve_from_args
+    from gptally.eval.decision import evaluate_decision, make_decision_decider
 
-    llm = _llm(args)
-    decider: Decider
-    if args.decider == "llm":
-        if llm is None:
-            raise ConfigError("--decider llm needs a model: --llm openai:MODEL or replay:FILE")
-        decider = LLMDecider(llm)
-    elif args.decider == "context":
-        decider = ContextRulesDecider()
-    else:
-        decider = PolicyDecider(llm)
-    suites = args.suite or list(BUILTIN_SUITES)
-    report = evaluate_decider(decider, suites)
-    for note in report.notes:  # e.g. a replay transcript without these requests
-        print(f"gptally eval decision: warning: {note}", file=sys.stderr)
-    if args.json:
-        out = report.to_dict()
-        out["llm"] = getattr(args, "llm", "offline")
-        print(json.dumps(out, indent=None))
-        return 0
-    source = "offline" if llm is None else getattr(args, "llm", "")
-    print(f"decider: {report.decider} ({source})")
-    for suite in report.suites:
-        print(
-            f"\n{suite.name}: balanced accuracy {suite.balanced_accuracy:.3f} "
-            f"(pooled {suite.pooled_balanced_accuracy:.3f}), median latency "
-            f"{suite.median_latency_s * 1e6:.1f} us, {len(suite.conditions)} conditions"
-        )
-        for c in suite.conditions:
-            flags = []
-            if c.no_answer:
-                flags.append(f"{c.no_answer} no answer")
-            if c.contradictory_states:
-                flags.append(f"{c.contradictory_states} contradictory")
-            if c.uncovered_states:
-                flags.append(f"{c.uncovered_states} uncovered")
-            extra = f"  [{', '.join(flags)}]" if flags else ""
-            text = c.condition if len(c.condition) <= 70 else c.condition[:67] + "..."
-            print(
-                f"  {c.id:>4}  acc {c.accuracy:.2f}  bal {c.balanced_accuracy:.2f}  {text}{extra}"
-            )
-    print(
-        f"\noverall: balanced accuracy {report.balanced_accuracy:.3f} "
-        f"(pooled {report.pooled_balanced_accuracy:.3f}), median latency "
-        f"{report.median_latency_s * 1e6:.1f} us"
+    if args.decider == "llm" and getattr(args, "llm", "offline") in (None, "offline"):
+        make_decision_decider("llm", None)  # raises the one-line ConfigError
+    resolved = resolve_from_args(args, "decision")
+    report = evaluate_decision(
+        resolved.llm,
+        decider=args.decider,
+        suites=args.suite or list(BUILTIN_SUITES),
+        concurrency=args.concurrency,
+        progress=not args.no_progress,
     )
-    sys.stdout.flush()
-    return 0
+    for failure in report.failures:
+        print(f"gptally eval decision: warning: skipped suite {failure}", file=sys.stderr)
+    for note in report.evaluation.notes:  # e.g. a replay transcript without these requests
+        print(f"gptally eval decision: warning: {note}", file=sys.stderr)
+    return finish(args, "decision", report, report.to_dict(), resolved)
 
 
 add_eval_command(

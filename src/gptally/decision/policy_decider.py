@@ -11,6 +11,7 @@ as documented in :mod:`gptally.decision.engine` and reported by the static check
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
 
@@ -28,6 +29,9 @@ _MAX_CACHE = 64
 
 class PolicyDecider(Decider):
     """Compile the user's condition once (cached per text), then evaluate it at every stop.
+
+    Thread-safe: the cache is updated under a lock (the compilation itself, a model call
+    with ``llm``, runs outside it, so several conditions can compile at once).
 
     Args:
         llm: compile with this model in structured mode; None (default) = offline compiler.
@@ -56,6 +60,7 @@ class PolicyDecider(Decider):
         self._compiler = compiler
         self._cache: dict[str, tuple[CompileResult, CompiledPolicy]] = {}
         self.compile_latency_s: dict[str, float] = {}
+        self._lock = threading.Lock()
 
     def compile(self, condition: str) -> CompileResult:
         """Compile (or fetch from the cache) the policy for ``condition``."""
@@ -70,11 +75,13 @@ class PolicyDecider(Decider):
         if entry is None:
             start = time.perf_counter()
             result = self._compiler(condition)
-            self.compile_latency_s[condition] = time.perf_counter() - start
-            if len(self._cache) >= _MAX_CACHE:
-                self._cache.pop(next(iter(self._cache)))
+            latency = time.perf_counter() - start
             entry = (result, CompiledPolicy(result.policy))
-            self._cache[condition] = entry
+            with self._lock:
+                self.compile_latency_s[condition] = latency
+                if condition not in self._cache and len(self._cache) >= _MAX_CACHE:
+                    self._cache.pop(next(iter(self._cache)))
+                self._cache[condition] = entry
         return entry
 
     def decide(self, context: DecisionContext) -> DecisionOutcome:

@@ -4,6 +4,9 @@
   and standard deviation (Section 5.1.1), and the RMSE the text reports (0.144).
 * ``emergent.json`` -- Tables 5.6-5.8: GPT-4's decision in the 24 states of Section 4.4
   with no condition, the ambiguous condition and the contradictory one (Section 5.2.2).
+* :func:`table_5_5` -- Table 5.5 (Section 5.2.1): GPT-4's mean balanced accuracy, execution
+  time and tokens per decision for the paraphrasing, adjustment and scalability tests (six
+  numbers, kept in code below).
 * ``table_5_9.json`` -- Table 5.9: the objective-choice prompts with the Error and Var of
   Eq. 5.1 (Section 5.3.2), the 25-cube scene gptally reconstructs, and gptally's geometric
   ground truth (the thesis does not print its users' answers).
@@ -28,11 +31,13 @@ __all__ = [
     "ObjectiveCase",
     "ObjectiveTable",
     "Table51Row",
+    "Table55Column",
     "emergent_tables",
     "load_thesis_json",
     "objective_table",
     "table_5_1",
     "table_5_1_reported_rmse",
+    "table_5_5",
 ]
 
 #: The three emergent-property runs, in the thesis's order (Tables 5.6, 5.7, 5.8).
@@ -189,3 +194,42 @@ def objective_table() -> ObjectiveTable:
         robot_base=_p3(scene["robot_base"]),
         cases=cases,
     )
+
+
+@dataclass(frozen=True)
+class Table55Column:
+    """One column of Table 5.5 (GPT-4, Prompt 3 at every state).
+
+    Attributes:
+        suite: gptally's suite name (``"paraphrasing"``, ``"adjustment"``, ``"scalability"``).
+        heading: the thesis's column heading.
+        balanced_accuracy: mean balanced accuracy [-].
+        time_s: mean execution time per decision [s].
+        time_std_s: its standard deviation [s].
+        tokens: mean tokens per decision [-].
+        tokens_std: its standard deviation [-].
+        thesis_list: True when gptally's suite is the thesis's own condition list (only
+            adjustment: Appendix 8.3, Table 8.1); the other two lists are not printed in the
+            thesis, so gptally's suites of those names are its own.
+    """
+
+    suite: str
+    heading: str
+    balanced_accuracy: float
+    time_s: float
+    time_std_s: float
+    tokens: float
+    tokens_std: float
+    thesis_list: bool
+
+
+_TABLE_5_5 = (
+    Table55Column("paraphrasing", "Lexical variation", 0.79, 0.82, 0.50, 649.5, 54.0, False),
+    Table55Column("adjustment", "Condition adjustment", 0.85, 0.83, 0.46, 658.4, 54.3, True),
+    Table55Column("scalability", "Condition scalability", 0.70, 0.87, 0.50, 660.2, 54.7, False),
+)
+
+
+def table_5_5() -> dict[str, Table55Column]:
+    """Table 5.5 of the thesis (Section 5.2.1), by gptally suite name."""
+    return {c.suite: c for c in _TABLE_5_5}
