@@ -1,7 +1,8 @@
 """Simulated experiments of Section 4.3: layouts, the scripted person, the task, the findings.
 
-The reproduction tests run the grid once per session, at 200 Hz with a 15 Hz camera (the
-findings are the same as at 500 Hz / 30 Hz, see ``benchmarks/simulation.py``), on both cores.
+The reproduction tests run the grid once per module, at 100 Hz with a 12.5 Hz camera, on both
+cores: the findings (and the numbers, within a few tenths of a second and millimetres) are
+the same as with the defaults (500 Hz, 15 Hz), which ``gptally sweep`` runs.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from gptally.sim import (
 from gptally.sim.human import PICK_WAIT_S
 from gptally.sim.runner import START_Q
 
-FAST = SimulationConfig(rate=200.0, camera_rate=15.0)
+FAST = SimulationConfig(rate=100.0, camera_rate=12.5)
 
 
 @pytest.fixture(scope="module")
