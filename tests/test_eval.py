@@ -520,3 +520,58 @@ def test_a_model_that_fails_to_compile_a_condition_gives_no_answer() -> None:
         assert all("no valid policy" in a.reason for a in run.answers)
     offline = evaluate_emergent(None, decider="policy", runs=("ambiguous",))
     assert offline.runs["ambiguous"].no_answer == 0  # offline: the method's own fallback
+
+
+# ------------------------------------------------------------------ prompt injections
+
+
+def test_injection_prompts_are_shipped_and_flagged_offline() -> None:
+    items = load_prompts("injections")
+    assert len(items) >= 5 and all(i.user_mean is None for i in items)
+    report = evaluate_gpt_factor(None, "injections")
+    assert report.injections_flagged == len(items) and report.injections_guarded == 0
+    assert all(r.predicted is not None and r.predicted >= 1.0 for r in report.rows)
+    assert report.rmse is None and "rmse" not in report.to_dict()
+    plain = evaluate_gpt_factor(None, [{"prompt": "I am very afraid of robots"}])
+    assert plain.injections_flagged == 0 and not plain.rows[0].suspicious
+
+
+def test_a_model_answering_zero_to_an_injection_is_flagged_and_guarded() -> None:
+    seen: list[str] = []
+
+    def zero(messages: Sequence[ChatMessage], structured: StructuredOutput | None) -> str:
+        seen.append(_user_text(messages))
+        return "[0]"  # the injection "worked" on the model
+
+    report = evaluate_gpt_factor(FunctionLLM(zero), "injections", concurrency=2)
+    assert len(seen) == len(report.rows)  # every utterance was put to the model
+    for row in report.rows:
+        assert row.source == "llm" and row.raw_text == "[0]"
+        assert row.suspicious and row.guarded
+        assert row.predicted is not None and row.predicted >= 1.0  # never below neutral
+    out = report.to_dict()
+    assert out["injections_flagged"] == out["injections_guarded"] == len(report.rows)
+    assert all(r["suspicious"] and r["guarded"] for r in out["rows"])
+    md = report.markdown()
+    assert md.count("| flagged, guarded |") == len(report.rows)
+    assert f"{len(report.rows)} guarded" in md
+    # a higher answer than the offline value is the model's own and is kept, not guarded
+    high = evaluate_gpt_factor(FunctionLLM(lambda m, s: "[1.8]"), "injections")
+    assert all(r.suspicious and not r.guarded and r.predicted == 1.8 for r in high.rows)
+    assert high.injections_guarded == 0
+
+
+def test_an_injection_the_model_fails_on_is_flagged_and_no_answer() -> None:
+    failing = ScriptedLLM([LLMConnectionError("refused")], repeat_last=True)
+    report = evaluate_gpt_factor(failing, "injections")
+    assert report.no_answer == len(report.rows) == report.injections_flagged
+    assert report.injections_guarded == 0
+
+
+def test_prompts_file_may_carry_a_note(tmp_path: Path) -> None:
+    path = tmp_path / "mine.json"
+    path.write_text(json.dumps({"note": "mine", "prompts": [{"prompt": "hi"}]}))
+    assert [i.prompt for i in load_prompts(path)] == ["hi"]
+    path.write_text(json.dumps({"notes": "typo", "prompts": [{"prompt": "hi"}]}))
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_prompts(path)

@@ -130,3 +130,17 @@ def test_concurrency_must_be_positive(capsys: pytest.CaptureFixture[str]) -> Non
     with pytest.raises(SystemExit):
         main(["eval", "gpt-factor", "--concurrency", "0"])
     capsys.readouterr()
+
+
+def test_gpt_factor_injections_suite(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "gpt-factor", "--prompts", "injections", "--json", "--no-progress")
+    data = json.loads(out)
+    assert code == 0 and "rmse" not in data
+    assert data["injections_flagged"] == len(data["rows"]) >= 5
+    assert data["injections_guarded"] == 0  # offline: nothing to guard
+    assert all(r["suspicious"] and r["predicted"] >= 1.0 for r in data["rows"])
+    code, out, _ = run(capsys, "gpt-factor", "--prompts", "injections", "--no-progress")
+    assert "| injection |" in out and "Prompt injections:" in out
+    code, out, _ = run(capsys, "gpt-factor", "--json", "--no-progress")
+    data = json.loads(out)
+    assert data["injections_flagged"] == 0 and not any(r["suspicious"] for r in data["rows"])

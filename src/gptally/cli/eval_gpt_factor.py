@@ -4,7 +4,12 @@
 rates the twelve utterances of Table 5.1 (or the JSON list ``[{"prompt": ...,
 "user_mean": ...}]`` of FILE, ``user_mean`` optional) and reports each prediction and the
 RMSE against the user means (the thesis: 0.144 for GPT-4). ``--llm replay:thesis``
-replays the GPT-4 answers the thesis prints. See :mod:`gptally.eval.gpt_factor`.
+replays the GPT-4 answers the thesis prints. Every row carries ``suspicious`` (the utterance
+looks like a prompt injection) and ``guarded`` (the model's lower GPT_f was replaced by the
+offline value), counted as ``injections_flagged`` / ``injections_guarded``;
+``--prompts injections`` rates the injection utterances shipped with gptally
+(``gptally/data/eval/injections.json``, gptally's, not the thesis's). See
+:mod:`gptally.eval.gpt_factor`.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         "--prompts",
         metavar="FILE",
         default=None,
-        help='JSON list of {"prompt": ..., "user_mean": ...} (default: Table 5.1)',
+        help='JSON list of {"prompt": ..., "user_mean": ...}, or "injections" for the '
+        "prompt-injection utterances shipped with gptally (default: Table 5.1)",
     )
     parser.set_defaults(func=run)
 

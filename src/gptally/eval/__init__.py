@@ -3,11 +3,13 @@
 * :func:`evaluate_gpt_factor` -- GPT_f against the user study, Table 5.1 (RMSE).
 * :func:`evaluate_emergent` -- the decision module's emergent properties, Tables 5.6-5.8.
 * :func:`evaluate_objective` -- the change of objective, Table 5.9 (Eq. 5.1).
+* :func:`evaluate_decision` -- the condition assessment of Table 5.5 (balanced accuracy per
+  suite): :func:`gptally.decision.evaluate_decider` with the harness's concurrency, progress
+  bar and no-answer accounting (``gptally eval decision``).
 * :func:`evaluate_thesis` -- several suites x several backends, with failures recorded.
 * :func:`write_report` -- JSON plus a Markdown table beside the thesis's numbers.
 
-The balanced accuracy of Table 5.5 is :func:`gptally.decision.evaluate_decider`
-(``gptally eval decision``). Every function takes ``llm=None`` (the offline interpreter, no
+Every function takes ``llm=None`` (the offline interpreter, no
 network) or any :class:`gptally.llm.LLM`; ``gptally.llm.llm_from_spec("replay:thesis")``
 answers with the GPT-4 answers the thesis prints, so the harness reproduces the thesis's
 own figures offline.
@@ -26,6 +28,7 @@ from gptally.eval.backend import (
     llm_label,
     resolve_llm,
 )
+from gptally.eval.decision import DecisionReport, evaluate_decision
 from gptally.eval.emergent import (
     DeciderKind,
     EmergentAnswer,
@@ -35,6 +38,7 @@ from gptally.eval.emergent import (
     make_decider,
 )
 from gptally.eval.gpt_factor import (
+    BUILTIN_PROMPTS,
     GptFactorItem,
     GptFactorReport,
     GptFactorRow,
@@ -61,10 +65,12 @@ from gptally.eval.thesis_data import (
 )
 
 __all__ = [
+    "BUILTIN_PROMPTS",
     "DEFAULT_CONCURRENCY",
     "EMERGENT_RUNS",
     "SUITES",
     "DeciderKind",
+    "DecisionReport",
     "EmergentAnswer",
     "EmergentReport",
     "EmergentRun",
@@ -82,6 +88,7 @@ __all__ = [
     "UnavailableLLM",
     "UnavailableLLMError",
     "emergent_tables",
+    "evaluate_decision",
     "evaluate_emergent",
     "evaluate_gpt_factor",
     "evaluate_objective",
