@@ -617,17 +617,23 @@ def safety_index_or_stop(
     """Control-loop form of :func:`safety_index` for one state: never raises, never moves.
 
     Any invalid state (NaN, infinite, missing or misshaped data, a non-numeric GPT_f) gives
-    ``SI = 0``, which :func:`speed_scale` maps to a stop.
+    ``SI = 0``, which :func:`speed_scale` maps to a stop. A finite GPT_f outside [0, 2] is
+    clamped silently here (no warning machinery on the hot path).
 
     Returns:
         SI in [0, 1] for a valid single state, else 0.0.
     """
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", GptFactorClampedWarning)
-            si = safety_index(
-                human_pos, robot_pos, human_vel, robot_vel, gpt_factor=gpt_factor, params=params
-            )
+        g = float(gpt_factor)
+    except (TypeError, ValueError):
+        return 0.0
+    if not math.isfinite(g):
+        return 0.0
+    g = GPT_FACTOR_MIN if g < GPT_FACTOR_MIN else GPT_FACTOR_MAX if g > GPT_FACTOR_MAX else g
+    try:
+        si = safety_index(
+            human_pos, robot_pos, human_vel, robot_vel, gpt_factor=g, params=params
+        )
     except Exception:  # the control loop must stop, not crash
         return 0.0
     if not isinstance(si, float) or not 0.0 <= si <= 1.0:
