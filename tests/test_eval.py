@@ -575,3 +575,13 @@ def test_prompts_file_may_carry_a_note(tmp_path: Path) -> None:
     path.write_text(json.dumps({"notes": "typo", "prompts": [{"prompt": "hi"}]}))
     with pytest.raises(ConfigError, match="unknown key"):
         load_prompts(path)
+
+
+def test_evaluate_thesis_runs_the_decision_suite_when_asked() -> None:
+    run = evaluate_thesis(["decision"], ["offline", "replay:thesis"])
+    assert [r.suite for r in run.reports] == ["decision"] and run.reports[0].llm == "offline"
+    assert [(f.suite, f.llm) for f in run.skipped] == [("decision", "replay:thesis")]
+    assert run.ok and run.no_answer == 0
+    md = run.markdown()
+    assert "| decision | offline | balanced accuracy paraphrasing 1.000 /" in md
+    assert "adjustment 0.85" in md and "only adjustment is the thesis's list" in md

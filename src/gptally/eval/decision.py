@@ -230,7 +230,8 @@ def evaluate_decision(
         decider: ``"policy"`` (default), ``"llm"``, ``"context"`` or a
             :class:`~gptally.decision.Decider` (thread-safe when ``concurrency`` > 1).
         suites: built-in names, JSON files (``[{"condition", "reference"}]``) or suites.
-        concurrency: requests in flight at most.
+        concurrency: requests in flight at most (a built-in decider without a model makes no
+            requests and runs in the calling thread).
         progress: a :class:`Progress`, or True for a bar on stderr (one step per state).
 
     Raises:
@@ -263,8 +264,12 @@ def evaluate_decision(
         else (progress if isinstance(progress, Progress) else None)
     )
 
+    # Offline there are no requests to overlap (the built-in deciders are CPU-bound under the
+    # GIL): decide in this thread, so the per-decision latency is measured without contention.
+    limit = 1 if llm is None and not isinstance(decider, Decider) else concurrency
+
     def run(items: Sequence[Any], function: Any) -> list[Any]:
-        return run_items(items, function, concurrency=concurrency)
+        return run_items(items, function, concurrency=limit)
 
     start = time.perf_counter()
     try:

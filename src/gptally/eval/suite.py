@@ -6,7 +6,9 @@ that names no backend, or a suite that cannot run with a backend (Prompt 6 witho
 model) is recorded as a :class:`SuiteFailure` and the run goes on (the objective suite is
 skipped, not failed, for ``replay:thesis``, which holds no Table 5.9 answers); a SPEC that cannot be
 resolved still runs its suites, every request failing, so that its rows show *no answer*.
-``ThesisRun.markdown()`` is the one-page summary (gptally's headline number beside the
+``"decision"`` (Table 5.5, :func:`~gptally.eval.decision.evaluate_decision`) is not run by
+default (:data:`OPTIONAL_SUITES`) and is skipped for ``replay:thesis``, which holds no answers
+for it. ``ThesisRun.markdown()`` is the one-page summary (gptally's headline number beside the
 thesis's) that ``gptally eval thesis --out DIR`` writes as ``summary.md``.
 """
 
@@ -19,6 +21,7 @@ from typing import Any
 
 from gptally.errors import GptallyError
 from gptally.eval.backend import resolve_llm
+from gptally.eval.decision import DecisionReport, evaluate_decision
 from gptally.eval.emergent import EmergentReport, evaluate_emergent
 from gptally.eval.gpt_factor import GptFactorReport, evaluate_gpt_factor
 from gptally.eval.objective import ObjectiveReport, evaluate_objective
@@ -26,7 +29,14 @@ from gptally.eval.report import Report, fmt, markdown_table, write_report
 from gptally.eval.runner import DEFAULT_CONCURRENCY
 from gptally.eval.thesis_data import table_5_1_reported_rmse
 
-__all__ = ["SUITES", "SuiteFailure", "ThesisRun", "evaluate_thesis", "headline"]
+__all__ = [
+    "OPTIONAL_SUITES",
+    "SUITES",
+    "SuiteFailure",
+    "ThesisRun",
+    "evaluate_thesis",
+    "headline",
+]
 
 #: Transcripts without Table 5.9 answers: the objective suite is skipped for them.
 _NO_OBJECTIVE_ANSWERS = frozenset({"replay:thesis", "replay:thesis.jsonl"})
@@ -35,8 +45,16 @@ _NO_OBJECTIVE_REASON = (
     "so replay:thesis holds no answers for this suite"
 )
 
-#: The suites :func:`evaluate_thesis` knows (``decision`` is ``gptally eval decision``).
+#: The suites :func:`evaluate_thesis` runs by default.
 SUITES: tuple[str, ...] = ("gpt-factor", "emergent", "objective")
+
+#: Suites it also knows when asked for by name (Table 5.5: 1848 decisions per backend).
+OPTIONAL_SUITES: tuple[str, ...] = ("decision",)
+
+_NO_DECISION_REASON = (
+    "the thesis prints Table 5.5's balanced accuracies, not GPT-4's answers per condition "
+    "and state, so replay:thesis holds no answers for this suite"
+)
 
 
 @dataclass(frozen=True)
@@ -131,6 +149,12 @@ def headline(report: Report) -> tuple[str, str]:
             f"{run.table}: {run.agreement}/{len(run.answers)}" for run in report.runs.values()
         )
         return f"agreement with GPT-4 {ours}", "24/24 (its own answers)"
+    if isinstance(report, DecisionReport):
+        suites = report.evaluation.suites
+        ours = " / ".join(f"{x.name} {x.balanced_accuracy:.3f}" for x in suites)
+        thesis = "paraphrasing 0.79 / adjustment 0.85 / scalability 0.70, 0.82-0.87 s "
+        thesis += "(only adjustment is the thesis's list)"
+        return f"balanced accuracy {ours}", thesis
     if isinstance(report, ObjectiveReport):
         ours = f"mean error {fmt(report.mean_error_m, 3)} m, {report.exact}/{len(report.rows)}"
         ours += " exact (geometric ground truth)"
@@ -152,10 +176,11 @@ def evaluate_thesis(
     """Run every suite with every backend; failures are recorded, never raised.
 
     Args:
-        suites: names from :data:`SUITES`.
+        suites: names from :data:`SUITES` and :data:`OPTIONAL_SUITES`.
         llms: ``--llm`` SPECs.
         base_url: server URL for ``openai:`` SPECs.
-        decider: the emergent suite's decider (``"llm"`` / ``"policy"``; default by backend).
+        decider: the emergent suite's decider (``"llm"`` / ``"policy"``; default by backend)
+            and the decision suite's (``"llm"``, else ``"policy"``).
         concurrency: requests in flight at most.
         progress: draw progress bars on stderr.
     """
@@ -167,6 +192,9 @@ def evaluate_thesis(
         for suite in suites:
             if suite == "objective" and spec.strip() in _NO_OBJECTIVE_ANSWERS:
                 run.skipped.append(SuiteFailure(suite, spec, _NO_OBJECTIVE_REASON))
+                continue
+            if suite == "decision" and spec.strip() in _NO_OBJECTIVE_ANSWERS:
+                run.skipped.append(SuiteFailure(suite, spec, _NO_DECISION_REASON))
                 continue
             try:
                 if suite == "gpt-factor":
@@ -181,12 +209,19 @@ def evaluate_thesis(
                         concurrency=concurrency,
                         progress=progress,
                     )
+                elif suite == "decision":
+                    report = evaluate_decision(
+                        resolved.llm,
+                        decider="llm" if decider == "llm" else "policy",
+                        concurrency=concurrency,
+                        progress=progress,
+                    )
                 elif suite == "objective":
                     report = evaluate_objective(
                         resolved.llm, concurrency=concurrency, progress=progress
                     )
                 else:
-                    known = ", ".join(SUITES)
+                    known = ", ".join(SUITES + OPTIONAL_SUITES)
                     run.failures.append(
                         SuiteFailure(suite, spec, f"unknown suite (expected {known})")
                     )
