@@ -275,8 +275,8 @@ def _llm_estimate(
     except ParseError as error:
         return _fallback_estimate(offline, previous, error, response.text, start)
     if value < GPT_FACTOR_MIN:
-        error = ParseError(response.text, f"GPT_f {value:g} is below 0 (never clamped upward to 0)")
-        return _fallback_estimate(offline, previous, error, response.text, start)
+        negative = ParseError(response.text, f"GPT_f {value:g} is below 0 (never clamped up to 0)")
+        return _fallback_estimate(offline, previous, negative, response.text, start)
     reason = f"model answered {value:g}"
     clamped = value > GPT_FACTOR_MAX
     if clamped:

@@ -17,7 +17,7 @@ import sys
 
 from gptally.cli.eval_decision import add_eval_command
 from gptally.eval.cli_support import add_common_arguments
-from gptally.eval.suite import SUITES, evaluate_thesis
+from gptally.eval.suite import OPTIONAL_SUITES, SUITES, evaluate_thesis
 
 __all__ = ["run"]
 
@@ -27,7 +27,7 @@ def _configure(parser: argparse.ArgumentParser) -> None:
         "--suite",
         action="append",
         metavar="NAME",
-        help=f"{', '.join(SUITES)} (repeatable; default: all)",
+        help=f"{', '.join(SUITES + OPTIONAL_SUITES)} (repeatable; default: {', '.join(SUITES)})",
     )
     parser.add_argument(
         "--llm",
