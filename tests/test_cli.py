@@ -1,0 +1,43 @@
+"""The command line as a whole: discovery, help, and how it ends."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from gptally.cli import build_parser, main
+
+COMMANDS = ["si", "ssm", "gpt-factor", "simulate", "sweep", "eval", "figure"]
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_is_discovered_and_has_help(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        build_parser().parse_args([command, "--help"])
+    assert info.value.code == 0
+    assert f"usage: gptally {command}" in capsys.readouterr().out
+
+
+def test_no_command_prints_help_and_fails(capsys):
+    assert main([]) == 2
+    assert "COMMAND" in capsys.readouterr().out
+
+
+def test_a_closed_pipe_ends_quietly():
+    """`gptally ... | head` must not print a traceback when the reader leaves early."""
+    script = (
+        "import sys; from gptally.cli import main; "
+        "sys.exit(main(['eval', 'gpt-factor', '--no-progress']))"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.read(1)
+    proc.stdout.close()  # the reader leaves
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=60)
+    assert "Traceback" not in err
+    assert proc.returncode in (0, 141)
