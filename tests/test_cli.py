@@ -35,8 +35,7 @@ def test_a_closed_pipe_ends_quietly():
         [sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE
     )
     assert proc.stdout is not None and proc.stderr is not None
-    proc.stdout.read(1)
-    proc.stdout.close()  # the reader leaves
+    proc.stdout.close()  # the reader leaves before anything is written
     err = proc.stderr.read().decode()
     proc.wait(timeout=60)
     assert "Traceback" not in err
