@@ -399,7 +399,9 @@ class SafetyFilter:
             adaptive_rho_interval=adaptive_rho_interval,
         )
         self._a_data[:, 1:] = 0.0
-        solver.update(Ax=self._a_data.ravel())
+        # A's values in OSQP's (column-major) order: a view that the rows are written into
+        self._a_flat = self._a_data.reshape(-1)
+        solver.update(Ax=self._a_flat)
         self._osqp = solver
         # The public OSQP.update()/solve() wrap the compiled solver with copies, clipping
         # and a namespace of every info field (about 40 us per cycle here). When the
@@ -703,22 +705,25 @@ class SafetyFilter:
         self._used_rows = count
         solver, raw = self._osqp, self._raw
         if raw is not None:
-            raw.update_data_vec(q=-ref, l=low, u=high if self._upper_changed else None)
+            # positional arguments: (q, l, u) and (P_x, P_i, A_x, A_i); None = unchanged
+            raw.update_data_vec(-ref, low, high if self._upper_changed else None)
             self._upper_changed = False
-            raw.update_data_mat(P_x=None, P_i=None, A_x=data.ravel(), A_i=None)
+            raw.update_data_mat(None, None, self._a_flat, None)
             raw.solve()
             info = raw.info
-            solution = raw.solution.x
+            solution = raw.solution.x  # osqp 1.x: a fresh float64 array on every access
+            if not (solution.flags.owndata and solution.dtype == np.float64):
+                solution = np.array(solution, dtype=np.float64)  # never alias solver memory
         else:
-            solver.update(q=-ref, l=low, u=high, Ax=data.ravel())
+            solver.update(q=-ref, l=low, u=high, Ax=self._a_flat)
             result = solver.solve(raise_error=False)
             info = result.info
-            solution = result.x
+            solution = np.array(result.x, dtype=np.float64)
         status = int(info.status_val)
         iterations = int(info.iter)
         if status in (_OSQP_SOLVED, _OSQP_SOLVED_INACCURATE, _OSQP_MAX_ITER, _OSQP_TIME_LIMIT):
             # an unconverged iterate is still checked (and scaled if need be) by _filter
-            x = np.array(solution, dtype=np.float64)
+            x: NDArray[np.float64] = solution
             if math.isfinite(float(x @ x)):
                 return x, "solved" if status == _OSQP_SOLVED else str(info.status), "", iterations
             reason = "OSQP returned a non-finite solution"
