@@ -14,7 +14,12 @@ The engine derives each link capsule's pose in its joint frame from the arm's ow
 ``capsules(q)`` and ``joint_placements(q)`` (so the two paths use the same primitives) and
 checks the result at a second configuration.
 
-An engine owns its pinocchio ``Data`` and coal buffers: use one per thread.
+An engine owns its pinocchio ``Data`` and coal buffers: use one per thread. When the arm
+offers its cached kinematics pass (``UR5e`` does, through an internal ``_kinematics(q)``
+hook returning its pinocchio ``Data`` at ``q``), :meth:`CoalDistance.closest` without
+joint velocities places the capsules from that pass instead of running forward
+kinematics again: one kinematics pass per control cycle serves the TCP, the Jacobians and
+the distances. The engine and the arm must then be used from the same thread.
 """
 
 from __future__ import annotations
@@ -41,14 +46,24 @@ FloatArray = NDArray[np.float64]
 class PinocchioArm(Protocol):
     """What :class:`CoalDistance` needs from an arm (``gptally.robot.UR5e`` has it all).
 
+    Both attributes are read-only for the engine (an arm may declare them ``Final`` or
+    as properties).
+
     Attributes:
         model: the arm's ``pinocchio.Model`` (a serial chain, joint ``k`` of ``q`` being
             pinocchio joint ``k + 1``).
         link_joints: for capsule ``i`` of ``capsules(q)``, the 0-based joint carrying it.
     """
 
-    model: pin.Model
-    link_joints: tuple[int, ...]
+    @property
+    def model(self) -> pin.Model:
+        """The arm's ``pinocchio.Model``."""
+        ...
+
+    @property
+    def link_joints(self) -> tuple[int, ...]:
+        """For capsule ``i`` of ``capsules(q)``, the 0-based joint carrying it."""
+        ...
 
     def capsules(self, q: ArrayLike) -> Capsules:
         """The links' capsules at ``q``, base frame."""
@@ -71,15 +86,14 @@ def _segment_frame(a: FloatArray, b: FloatArray) -> tuple[pin.SE3, float]:
     return pin.SE3(np.column_stack([x, y, z]), 0.5 * (a + b)), length
 
 
-def _segment_frames(
-    a: FloatArray, b: FloatArray
-) -> tuple[FloatArray, FloatArray, list[float]]:
+def _segment_frames(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArray, list[float]]:
     """:func:`_segment_frame` for ``(m, 3)`` end points at once: rotations, centres, lengths."""
     axis = b - a
     length = np.sqrt(np.einsum("ij,ij->i", axis, axis))
     degenerate = length <= 1e-12
-    z = np.where(degenerate[:, None], np.array([0.0, 0.0, 1.0]),
-                 axis / np.maximum(length, 1e-12)[:, None])
+    z = np.where(
+        degenerate[:, None], np.array([0.0, 0.0, 1.0]), axis / np.maximum(length, 1e-12)[:, None]
+    )
     use_x = np.abs(z[:, 0]) < 0.9
     # x = helper x z with helper = e_x (or e_y), written out (np.cross is slow on small arrays)
     x = np.where(
@@ -89,9 +103,11 @@ def _segment_frames(
     )
     x /= np.sqrt(np.einsum("ij,ij->i", x, x))[:, None]
     y = np.stack(
-        [z[:, 1] * x[:, 2] - z[:, 2] * x[:, 1],
-         z[:, 2] * x[:, 0] - z[:, 0] * x[:, 2],
-         z[:, 0] * x[:, 1] - z[:, 1] * x[:, 0]],
+        [
+            z[:, 1] * x[:, 2] - z[:, 2] * x[:, 1],
+            z[:, 2] * x[:, 0] - z[:, 0] * x[:, 2],
+            z[:, 0] * x[:, 1] - z[:, 1] * x[:, 0],
+        ],
         axis=1,
     )
     rotations = np.ascontiguousarray(np.stack([x, y, z], axis=2))
@@ -141,9 +157,7 @@ class CoalDistance:
             robot_ids.append(self._geometry.addGeometryObject(obj))
         self._human_ids = []
         for k in range(parts):
-            obj = pin.GeometryObject(
-                f"human/{k}", 0, pin.SE3.Identity(), coal.Capsule(0.0, 0.0)
-            )
+            obj = pin.GeometryObject(f"human/{k}", 0, pin.SE3.Identity(), coal.Capsule(0.0, 0.0))
             self._human_ids.append(self._geometry.addGeometryObject(obj))
         for i in robot_ids:
             for j in self._human_ids:
@@ -168,13 +182,18 @@ class CoalDistance:
         self._human_a_list: list[tuple[float, ...]] = []
         self._human_d_list: list[tuple[float, ...]] = []
         self._human_inv_len2_list: list[float] = []
+        self._human_va_list: list[tuple[float, ...]] | None = None
+        self._human_vb_list: list[tuple[float, ...]] = []
         self._q_shape = (dof,)
+        # the arm's cached kinematics pass (validated q -> pinocchio Data), when offered
+        # and built on the same model
+        shared = getattr(arm, "_kinematics", None)
+        self._shared_kinematics = shared if callable(shared) else None
         self._check(q_check, caps.names)
 
     def _check(self, q: FloatArray, names: tuple[str, ...]) -> None:
         expected = self.arm.capsules(q)
-        pin.updateGeometryPlacements(self.model, self._data, self._geometry,
-                                     self._geometry_data, q)
+        pin.updateGeometryPlacements(self.model, self._data, self._geometry, self._geometry_data, q)
         for i, name in enumerate(names):
             pose = self._geometry_data.oMg[i]
             half = 0.5 * float(np.linalg.norm(expected.b[i] - expected.a[i]))
@@ -235,17 +254,25 @@ class CoalDistance:
         self._human_inv_len2_list = self._human_inv_len2.tolist()
         self._human_names = capsules.names
         self._avatar = avatar if isinstance(avatar, HumanAvatar) else None
+        va = self._avatar.velocity_a if self._avatar is not None else None
+        vb = self._avatar.velocity_b if self._avatar is not None else None
+        if va is not None and vb is not None:
+            self._human_va_list = [tuple(row) for row in np.asarray(va, dtype=np.float64).tolist()]
+            self._human_vb_list = [tuple(row) for row in np.asarray(vb, dtype=np.float64).tolist()]
+        else:
+            self._human_va_list = None
+            self._human_vb_list = []
 
     def _check_state(self, q: ArrayLike, qd: ArrayLike | None) -> FloatArray:
         """Validate ``q`` / ``qd``; with ``qd``, run first-order kinematics into data.v."""
         if not self._human_names:
             raise InvalidInputError("avatar", None, "call set_avatar() first")
         qa = np.asarray(q, dtype=np.float64)
-        if qa.shape != self._q_shape or not math.isfinite(float(qa @ qa)):
+        if qa.shape != self._q_shape or not math.isfinite(sum(qa.tolist())):
             raise InvalidInputError("q", q, f"expected finite values of shape {self._q_shape}")
         if qd is not None:
             qda = np.asarray(qd, dtype=np.float64)
-            if qda.shape != self._q_shape or not math.isfinite(float(qda @ qda)):
+            if qda.shape != self._q_shape or not math.isfinite(sum(qda.tolist())):
                 raise InvalidInputError(
                     "qd", qd, f"expected finite values of shape {self._q_shape}"
                 )
@@ -269,10 +296,23 @@ class CoalDistance:
             InvalidInputError: no avatar set yet, or ``q`` / ``qd`` not finite or of the
                 wrong shape.
         """
-        qa = self._check_state(q, qd)
-        index = pin.computeDistances(
-            self.model, self._data, self._geometry, self._geometry_data, qa
-        )
+        shared = self._shared_kinematics
+        if qd is None and shared is not None:
+            if not self._human_names:
+                raise InvalidInputError("avatar", None, "call set_avatar() first")
+            try:
+                data = shared(q)  # validates q; reuses the arm's pass at this q
+            except InvalidInputError as error:
+                raise InvalidInputError(
+                    "q", q, f"expected finite values of shape {self._q_shape}"
+                ) from error
+            pin.updateGeometryPlacements(self.model, data, self._geometry, self._geometry_data)
+            index = pin.computeDistances(self._geometry, self._geometry_data)
+        else:
+            qa = self._check_state(q, qd)
+            index = pin.computeDistances(
+                self.model, self._data, self._geometry, self._geometry_data, qa
+            )
         i, j = divmod(index, self._parts)
         return self._pair(self._geometry_data.distanceResults[index], i, j, qd is not None)
 
@@ -294,8 +334,7 @@ class CoalDistance:
             pin.updateGeometryPlacements(model, data, geometry, buffer)
             index = pin.computeDistances(geometry, buffer)
             out.append(
-                self._pair(buffer.distanceResults[index], i, index - i * self._parts,
-                           with_velocity)
+                self._pair(buffer.distanceResults[index], i, index - i * self._parts, with_velocity)
             )
         return tuple(out)
 
@@ -305,18 +344,22 @@ class CoalDistance:
         human_point = result.getNearestPoint2()
         normal = result.normal  # unit, robot -> human (coal: object 1 -> object 2)
         human_velocity = None
-        avatar = self._avatar
-        if avatar is not None and avatar.velocity_a is not None:
+        va_list = self._human_va_list
+        if va_list is not None:
             # parameter of the human witness along its part's axis (velocity interpolation)
             hx, hy, hz = human_point.tolist()
             nx, ny, nz = normal.tolist()
             r = self._human_radius_list[j]
             ax, ay, az = self._human_a_list[j]
             dx, dy, dz = self._human_d_list[j]
-            t = ((hx + r * nx - ax) * dx + (hy + r * ny - ay) * dy + (hz + r * nz - az) * dz)
+            t = (hx + r * nx - ax) * dx + (hy + r * ny - ay) * dy + (hz + r * nz - az) * dz
             t *= self._human_inv_len2_list[j]
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            human_velocity = avatar.point_velocity(j, t)
+            # HumanAvatar.point_velocity in floats: (1 - t) v_a + t v_b
+            uax, uay, uaz = va_list[j]
+            ubx, uby, ubz = self._human_vb_list[j]
+            s = 1.0 - t
+            human_velocity = np.array((s * uax + t * ubx, s * uay + t * uby, s * uaz + t * ubz))
         robot_velocity = None
         if with_velocity:
             # joint twist in the world frame (at the origin), moved to the witness point

@@ -16,7 +16,7 @@ kinematic: a stop is instantaneous (a real UR5e decelerates over some 0.1-0.3 s)
 from __future__ import annotations
 
 import math
-from typing import Final, Literal
+from typing import Any, Final, Literal
 
 import numpy as np
 import pinocchio as pin
@@ -36,6 +36,10 @@ DEFAULT_RATE: Final = 500.0
 DEFAULT_NOMINAL_SPEED: Final = 0.1
 
 _Mode = Literal["idle", "joint", "cartesian", "target"]
+
+#: Margin on the "one full-speed step from the limits" test [rad]: the rounding error of
+#: ``q + dq * dt`` (about 1e-15 rad) cannot carry a joint past its limit from inside it.
+_ROUNDING_MARGIN: Final = 1e-9
 
 try:  # eigenpy ships with pinocchio; its LDLT has less call overhead than numpy's solve
     from eigenpy import LDLT as _LDLT
@@ -109,21 +113,24 @@ class SimulatedArm:
         self._neg_vmax = -self._vmax
         self._lower_list = self._lower.tolist()
         self._upper_list = self._upper.tolist()
-        self._twist = np.zeros(6)
-        # the UR5e's unchecked combined call when available (q is validated here)
-        fast = getattr(self.model, "_tcp_pose_and_jacobian", None)
+        # the UR5e's unchecked call sharing its cached kinematics pass when available (q
+        # is validated here)
+        fast = getattr(self.model, "_tcp_kinematics", None)
         self._tcp_state = fast if fast is not None else self._tcp_state_checked
-        self._inner_low = (self._lower + self._vmax * self.dt).tolist()
-        self._inner_high = (self._upper - self._vmax * self.dt).tolist()
+        # a joint inside [inner_low, inner_high] is more than one full-speed step (plus a
+        # rounding margin) from its limits: no position clipping is needed over the step
+        self._inner_low = (self._lower + self._vmax * self.dt + _ROUNDING_MARGIN).tolist()
+        self._inner_high = (self._upper - self._vmax * self.dt - _ROUNDING_MARGIN).tolist()
+        self._inside = False
         self._q = np.zeros(6)
         self._dq = np.zeros(6)
         self._tcp_velocity = np.zeros(3)
         self._time = 0.0
         self._mode: _Mode = "idle"
         self._scale = 1.0
-        self._target = np.zeros(3)
+        self._target = (0.0, 0.0, 0.0)
         self._target_speed = self.nominal_speed
-        self._velocity = np.zeros(3)
+        self._velocity = (0.0, 0.0, 0.0)
         self._joint_velocity = np.zeros(6)
         self._hold = np.eye(3)
         self.reset(self.model.home if q0 is None else q0)
@@ -175,14 +182,14 @@ class SimulatedArm:
     @property
     def target(self) -> NDArray[np.float64] | None:
         """The Cartesian target being followed [m], or None outside target mode."""
-        return self._target.copy() if self._mode == "target" else None
+        return np.array(self._target) if self._mode == "target" else None
 
     @property
     def distance_to_target(self) -> float:
         """Distance from the TCP to the target [m] (``inf`` outside target mode)."""
         if self._mode != "target":
             return math.inf
-        return float(np.linalg.norm(self._target - self.model.tcp_position(self._q)))
+        return math.dist(self._target, self.model.tcp_position(self._q).tolist())
 
     @property
     def target_reached(self) -> bool:
@@ -199,10 +206,10 @@ class SimulatedArm:
         The velocity is ``J(q_k) dq_k`` of the last step ``k``: the one the speed caps
         were enforced on (``J`` at the new configuration differs to second order).
         """
-        pose = self._tcp_state(self._q)[0]
+        position, rotation, _ = self._tcp_state(self._q)
         return EndEffectorState(
-            position=pose[:3, 3].copy(),
-            rotation=pose[:3, :3].copy(),
+            position=np.array(position),
+            rotation=np.array(rotation),
             linear_velocity=self._tcp_velocity.copy(),
             stamp=self._time,
         )
@@ -223,12 +230,29 @@ class SimulatedArm:
 
     def command_cartesian_velocity(self, velocity: ArrayLike, speed_scale: float = 1.0) -> None:
         """Hold the TCP linear velocity ``speed_scale * velocity`` [m/s], orientation held."""
-        array = finite_vectors("velocity", velocity)
-        if array.shape != (3,):
-            raise InvalidInputError("velocity", velocity, "expected shape (3,)")
-        self._scale = _unit_scale(speed_scale)
-        self._enter_cartesian()
-        self._velocity = array.copy()
+        items: Any = velocity
+        if (
+            type(items) is tuple
+            and len(items) == 3
+            and type(items[0]) is float
+            and type(items[1]) is float
+            and type(items[2]) is float
+            and math.isfinite(items[0] + items[1] + items[2])
+        ):
+            # the fast loop's per-cycle call with three finite floats: no numpy needed
+            vx, vy, vz = items
+        else:
+            array = finite_vectors("velocity", velocity)
+            if array.shape != (3,):
+                raise InvalidInputError("velocity", velocity, "expected shape (3,)")
+            vx, vy, vz = array.tolist()
+        if type(speed_scale) is float and 0.0 <= speed_scale <= 1.0:
+            self._scale = speed_scale
+        else:
+            self._scale = _unit_scale(speed_scale)
+        if self._mode != "cartesian" and self._mode != "target":
+            self._enter_cartesian()
+        self._velocity = (vx, vy, vz)
         self._mode = "cartesian"
 
     def move_to(self, target: ArrayLike, speed: float | None = None) -> None:
@@ -247,7 +271,8 @@ class SimulatedArm:
             raise InvalidInputError("target", target, "expected shape (3,)")
         self._target_speed = self.nominal_speed if speed is None else self._positive("speed", speed)
         self._enter_cartesian()
-        self._target = point.copy()
+        tx, ty, tz = point.tolist()
+        self._target = (tx, ty, tz)
         self._mode = "target"
 
     def stop(self) -> None:
@@ -258,7 +283,7 @@ class SimulatedArm:
 
     def _enter_cartesian(self) -> None:
         if self._mode not in ("cartesian", "target"):
-            self._hold = self.model.tcp_pose(self._q)[:3, :3].copy()
+            self._hold = np.array(self.model.tcp_pose(self._q)[:3, :3])
 
     # ------------------------------------------------------------- step
     def step(self, dt: float | None = None) -> JointState:
@@ -268,10 +293,11 @@ class SimulatedArm:
             The joint state after the step.
         """
         period = self.dt if dt is None else self._positive("dt", dt)
-        dq = self._velocity_command(period)  # also sets self._tcp_velocity
+        dq = self._velocity_command(period)  # also sets self._tcp_velocity, self._inside
         q = self._q + dq * period
-        np.minimum(q, self._upper, out=q)  # only rounding can reach the limits here
-        np.maximum(q, self._lower, out=q)
+        if not self._inside:  # only rounding can reach the limits here
+            np.minimum(q, self._upper, out=q)
+            np.maximum(q, self._lower, out=q)
         self._q = q
         self._dq = dq
         self._time += period
@@ -280,47 +306,51 @@ class SimulatedArm:
     def _velocity_command(self, dt: float) -> NDArray[np.float64]:
         # Written for speed (one call per simulated cycle): scalar math where numpy's
         # per-call overhead would dominate on 3- and 6-vectors.
+        self._inside = False
         mode, scale = self._mode, self._scale
         if mode == "idle" or scale <= 0.0:
             self._tcp_velocity = np.zeros(3)
             return np.zeros(6)
         q = self._q
-        pose, jac = self._tcp_state(q)
+        position, rotation, jac = self._tcp_state(q)
         if mode == "joint":
             dq = self._joint_velocity * scale
             ratio = max(abs(v) / m for v, m in zip(dq.tolist(), self._vmax_list, strict=True))
             if ratio > 1.0:
                 dq /= ratio  # keep the direction
             dq = self._clip_to_limits(dq, dt)
-            self._tcp_velocity = jac[:3] @ dq
+            self._tcp_velocity = jac[:3].dot(dq)
             return dq
 
         if mode == "target":
-            error = self._target - pose[:3, 3]
-            distance = math.sqrt(float(error @ error))
+            tx, ty, tz = self._target
+            px, py, pz = position
+            ex, ey, ez = tx - px, ty - py, tz - pz
+            distance = math.sqrt(ex * ex + ey * ey + ez * ez)
             cap = self._target_speed * scale
             speed = min(cap, self.position_gain * distance)
-            linear = error * (speed / distance) if distance > 0.0 else np.zeros(3)
+            k = speed / distance if distance > 0.0 else 0.0
+            lx, ly, lz = ex * k, ey * k, ez * k
         else:
-            linear = self._velocity * scale
-            cap = math.sqrt(float(linear @ linear))
-        twist = self._twist
-        twist[:3] = linear
-        angular = pin.log3(self._hold @ pose[:3, :3].T)
+            vx, vy, vz = self._velocity
+            lx, ly, lz = vx * scale, vy * scale, vz * scale
+            cap = math.sqrt(lx * lx + ly * ly + lz * lz)
+        ax, ay, az = pin.log3(self._hold.dot(rotation.T)).tolist()
         gain = self.orientation_gain * scale
-        angular_norm = gain * math.sqrt(float(angular @ angular))
+        angular_norm = gain * math.sqrt(ax * ax + ay * ay + az * az)
         angular_cap = self.max_angular_speed * scale
         if angular_norm > angular_cap:
             gain *= angular_cap / angular_norm
-        twist[3:] = angular
-        twist[3:] *= gain
+        twist = np.array((lx, ly, lz, ax * gain, ay * gain, az * gain))
         # damped least squares: dq = J^T (J J^T + lambda^2 I)^-1 twist
-        gram = jac @ jac.T
+        jac_t = jac.T
+        gram = jac.dot(jac_t)
         gram += self._damping_matrix
-        dq = jac.T @ _solve_spd(gram, twist)
+        dq = jac_t.dot(_solve_spd(gram, twist))
         dq = self._clip_to_limits(dq, dt)
-        v = jac[:3] @ dq
-        tcp_speed = math.sqrt(float(v @ v))
+        v = jac[:3].dot(dq)
+        wx, wy, wz = v.tolist()
+        tcp_speed = math.sqrt(wx * wx + wy * wy + wz * wz)
         if tcp_speed > cap:
             ratio = cap / tcp_speed
             dq *= ratio  # the TCP never outruns speed * scale
@@ -330,25 +360,35 @@ class SimulatedArm:
 
     def _tcp_state_checked(
         self, q: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        return self.model.tcp_pose(q), self.model.tcp_jacobian(q)
+    ) -> tuple[list[float], NDArray[np.float64], NDArray[np.float64]]:
+        pose = self.model.tcp_pose(q)
+        return pose[:3, 3].tolist(), pose[:3, :3], self.model.tcp_jacobian(q)
 
     def _clip_to_limits(self, dq: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
         """Clip to the speed limits and to the position range reachable in ``dt``."""
         if dt == self.dt:
             inner_low, inner_high = self._inner_low, self._inner_high
         else:
+            margin = _ROUNDING_MARGIN
             inner_low = [
-                lo + v * dt for lo, v in zip(self._lower_list, self._vmax_list, strict=True)
+                lo + v * dt + margin
+                for lo, v in zip(self._lower_list, self._vmax_list, strict=True)
             ]
             inner_high = [
-                hi - v * dt for hi, v in zip(self._upper_list, self._vmax_list, strict=True)
+                hi - v * dt - margin
+                for hi, v in zip(self._upper_list, self._vmax_list, strict=True)
             ]
-        inner = zip(inner_low, self._q.tolist(), inner_high, strict=True)
-        if all(lo <= x <= hi for lo, x, hi in inner):
+        for lo, x, hi in zip(inner_low, self._q.tolist(), inner_high, strict=True):
+            if not lo <= x <= hi:
+                break
+        else:
             # every joint at least one full-speed step from its limits
-            np.minimum(dq, self._vmax, out=dq)
-            np.maximum(dq, self._neg_vmax, out=dq)
+            self._inside = True
+            for v, m in zip(dq.tolist(), self._vmax_list, strict=True):
+                if not -m <= v <= m:
+                    np.minimum(dq, self._vmax, out=dq)
+                    np.maximum(dq, self._neg_vmax, out=dq)
+                    break
             return dq
         low = np.maximum(-self._vmax, (self._lower - self._q) / dt)
         high = np.minimum(self._vmax, (self._upper - self._q) / dt)

@@ -231,6 +231,8 @@ class UR5e:
         self._q_key = b""
         self._placements = np.zeros((6, 4, 4))  # joint frames in the base frame
         self._placements_valid = False
+        self._tcp_valid = False
+        self._tcp_oMf = pin.SE3.Identity()
         frames = self.model.frames
         self._tool0_se3 = pin.SE3(frames[self._tool0].placement)
         self._tcp_se3 = pin.SE3(frames[self._tcp].placement)
@@ -269,9 +271,9 @@ class UR5e:
             raise InvalidInputError(name, q, "expected 6 joint values") from error
         if array.shape != (6,):
             raise InvalidInputError(name, q, f"expected shape (6,), got {array.shape}")
-        # one dot product is cheaper than isfinite().all() and is NaN/inf iff an entry
+        # one sum of floats is cheaper than isfinite().all() and is NaN/inf iff an entry
         # is (or the entries are absurdly large, which no joint angle is)
-        if not math.isfinite(float(array @ array)):
+        if not math.isfinite(sum(array.tolist())):
             reason = (
                 "contains NaN or infinite values"
                 if not np.isfinite(array).all()
@@ -290,6 +292,27 @@ class UR5e:
         pin.computeJointJacobians(self.model, self._data, array)
         self._q_key = key
         self._placements_valid = False
+        self._tcp_valid = False
+
+    def _kinematics(self, q: ArrayLike) -> pin.Data:
+        """The pinocchio ``Data`` of the kinematics pass at ``q`` (joint placements and
+        WORLD joint Jacobian), run unless cached; read it, do not keep or change it.
+
+        The hook :class:`gptally.perception.CoalDistance` uses to place its capsules from
+        this pass instead of running forward kinematics again (internal).
+
+        Raises:
+            InvalidInputError: wrong shape, NaN or infinite entries.
+        """
+        self._update(q)
+        return self._data
+
+    def _tcp_frame(self) -> pin.SE3:
+        """The TCP placement of the cached pass (computed once per pass; internal)."""
+        if not self._tcp_valid:
+            self._tcp_oMf = pin.updateFramePlacement(self.model, self._data, self._tcp)
+            self._tcp_valid = True
+        return self._tcp_oMf
 
     def _joint_frames(self) -> NDArray[np.float64]:
         """The six joint frames of the cached pass, shape (6, 4, 4) (internal buffer)."""
@@ -329,7 +352,7 @@ class UR5e:
     def tcp_position(self, q: ArrayLike) -> NDArray[np.float64]:
         """Position of the TCP in the base frame, shape ``(3,)`` [m]."""
         self._update(q)
-        position: NDArray[np.float64] = np.array(self._data.oMi[6].act(self._tcp_local))
+        position: NDArray[np.float64] = np.array(self._tcp_frame().translation)
         return position
 
     def joint_placements(self, q: ArrayLike) -> NDArray[np.float64]:
@@ -484,11 +507,30 @@ class UR5e:
             pin.computeJointJacobians(self.model, self._data, q)
             self._q_key = key
             self._placements_valid = False
-        pose: NDArray[np.float64] = (self._data.oMi[6] * self._tcp_se3).homogeneous
+            self._tcp_valid = False
+        pose: NDArray[np.float64] = self._tcp_frame().homogeneous
         jac: NDArray[np.float64] = pin.getFrameJacobian(
             self.model, self._data, self._tcp, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         )
         return pose, jac
+
+    def _tcp_kinematics(
+        self, q: NDArray[np.float64]
+    ) -> tuple[list[float], NDArray[np.float64], NDArray[np.float64]]:
+        """TCP position (floats), rotation and Jacobian (LOCAL_WORLD_ALIGNED) at ``q``,
+        sharing the cached kinematics pass, without the argument checks: ``q`` must be a
+        finite float array of shape (6,) (internal; the simulated arm's per-step call)."""
+        key = q.tobytes()
+        if key != self._q_key:
+            pin.computeJointJacobians(self.model, self._data, q)
+            self._q_key = key
+            self._placements_valid = False
+            self._tcp_valid = False
+        frame = self._tcp_frame()
+        jac: NDArray[np.float64] = pin.getFrameJacobian(
+            self.model, self._data, self._tcp, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
+        return frame.translation.tolist(), frame.rotation, jac
 
     def _world_jacobian(self, q: NDArray[np.float64]) -> NDArray[np.float64]:
         """pinocchio's WORLD joint Jacobian at ``q`` (each joint's twist at the base
@@ -500,6 +542,7 @@ class UR5e:
             pin.computeJointJacobians(self.model, self._data, q)
             self._q_key = key
             self._placements_valid = False
+            self._tcp_valid = False
         jac: NDArray[np.float64] = self._data.J
         return jac
 

@@ -37,7 +37,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
@@ -67,7 +67,7 @@ logger = logging.getLogger("gptally.system")
 
 _TASK, _STOPPED, _WITHDRAWING, _WATCHDOG, _DONE = range(5)
 _LIMIT = {name: i for i, name in enumerate(LIMITED_BY)}
-_ZERO3: Final = np.zeros(3)
+_ZERO3: Final = (0.0, 0.0, 0.0)
 #: Capsules rigidly attached to the flange (wrist_3, gripper): with the orientation held,
 #: their points move with the TCP velocity.
 _FLANGE_CAPSULES: Final = frozenset({5, 6})
@@ -235,9 +235,7 @@ class GPTally:
             )
         )
         self.series = TimeSeries(self.config.series_capacity)
-        # UR5e satisfies PinocchioArm at run time; its link_joints is a read-only Final
-        # attribute, which mypy does not accept for the protocol's plain attribute
-        self._engine = CoalDistance(self.model)  # type: ignore[arg-type]
+        self._engine = CoalDistance(self.model)
         self._withdrawal = VirtualForceWithdrawal(self.model, parking=self.constraints.parking)
         self._stop_si = self.si_params.stop_si
         self._resume_si = self._stop_si + self.config.resume_margin
@@ -429,16 +427,16 @@ class GPTally:
             jac = model.point_jacobian(q, pair.robot_capsule, pair.robot_point)
             v_r = _point(jac @ dq)
         v_h = pair.human_velocity
-        si = self._safety_index(
-            pair.human_point, pair.robot_point, _ZERO3 if v_h is None else v_h, v_r, g
-        )
+        # plain floats for the scalar paths of safety_index and the governor
+        vh: Sequence[float] = _ZERO3 if v_h is None else v_h.tolist()
+        si = self._safety_index(pair.human_point.tolist(), pair.robot_point.tolist(), vh, v_r, g)
         nx, ny, nz = pair.normal.tolist()
         rx, ry, rz = v_r
         toward = rx * nx + ry * ny + rz * nz
         if v_h is None:
             human_toward = None
         else:
-            hx, hy, hz = v_h.tolist()
+            hx, hy, hz = vh
             human_toward = -(hx * nx + hy * ny + hz * nz)
         separation = (SeparationPair(pair.distance, toward, human_toward),)
         if withdrawing:
@@ -509,9 +507,9 @@ class GPTally:
 
     def _safety_index(
         self,
-        human: NDArray[np.float64],
-        robot: NDArray[np.float64],
-        v_h: NDArray[np.float64],
+        human: Sequence[float],
+        robot: Sequence[float],
+        v_h: Sequence[float],
         v_r: tuple[float, float, float],
         g: float,
     ) -> float:
