@@ -14,17 +14,25 @@ alternating blocks of 100 cycles (so that both see the same machine load):
 Also printed: the passthrough path, the kinematics calls the safety cycle makes, and the
 time of one small numpy operation as a gauge of the machine's load during the run.
 
-Usage: python benchmarks/qp_filter.py [--cycles N] [--barriers K] [--json]
+``--compare FILE`` times another version of ``gptally/robot/qp_filter.py`` (e.g. from
+``git show REV:src/gptally/robot/qp_filter.py > /tmp/old.py``) in the same alternating
+blocks, as ``warm_compare``: before/after figures measured under the same load.
+
+Usage: python benchmarks/qp_filter.py [--cycles N] [--barriers K] [--compare FILE] [--json]
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable
+from types import ModuleType
+from typing import Any
 
 import numpy as np
 import qpsolvers
@@ -47,16 +55,32 @@ def _per_call(func: Callable[[], object], number: int = 2000, repeat: int = 5) -
     return best * 1e6
 
 
+def _load(path: str) -> ModuleType:
+    """Another version of the qp_filter module, loaded from a file under its own name."""
+    spec = importlib.util.spec_from_file_location("qp_filter_compare", path)
+    if spec is None or spec.loader is None:
+        raise SystemExit(f"cannot load {path}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cycles", type=int, default=3000)
     parser.add_argument("--barriers", type=int, default=3, help="arm/person pairs per cycle")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--compare", metavar="FILE", help="another qp_filter.py to time too")
     args = parser.parse_args()
     warnings.filterwarnings("ignore")  # qpsolvers' dense-to-sparse conversion notices
 
     model = UR5e()
     flt = SafetyFilter(model, max_barriers=max(8, args.barriers))
+    other: Any = None
+    if args.compare:
+        module = _load(args.compare)
+        other = module.SafetyFilter(model, max_barriers=max(8, args.barriers))
+        other_barrier = module.Barrier
     gripper, forearm, wrist = 6, 2, 4
     links = [gripper, forearm, wrist][: args.barriers] + [gripper] * max(0, args.barriers - 3)
     rng = np.random.default_rng(0)
@@ -80,12 +104,15 @@ def main() -> int:
         bounds = np.array([-flt.gamma * (p.distance - flt.d_min) for p in pairs]) + flt.margin
         low = np.maximum(-model.velocity_limit, np.minimum((model.lower - q) / flt.dt, 0.0))
         high = np.minimum(model.velocity_limit, np.maximum((model.upper - q) / flt.dt, 0.0))
-        cycles.append((q, ref, pairs, rows, bounds, low, high))
+        other_pairs = [other_barrier(*p) for p in pairs] if other is not None else []
+        cycles.append((q, ref, pairs, rows, bounds, low, high, other_pairs))
 
     # Side by side: blocks of cycles alternate between the two, so that both see the
     # same machine load; the warm filter still sees the cycles in order.
     warm: list[float] = []
+    compare: list[float] = []
     cold: list[float] = []
+    iterations: list[int] = []
     passthrough: list[float] = []
     statuses: dict[str, int] = {}
     mismatch = 0.0
@@ -100,8 +127,14 @@ def main() -> int:
             result = flt.filter(q, ref, pairs)
             warm.append(time.perf_counter() - start)
             statuses[result.status] = statuses.get(result.status, 0) + 1
+            iterations.append(result.iterations)
             answers.append(result.dq)
-        for k, (_, ref, _, rows, bounds, low, high) in enumerate(chunk):
+        if other is not None:
+            for q, ref, *_, other_pairs in chunk:
+                start = time.perf_counter()
+                other.filter(q, ref, other_pairs)
+                compare.append(time.perf_counter() - start)
+        for k, (_, ref, _, rows, bounds, low, high, _) in enumerate(chunk):
             start = time.perf_counter()
             x = qpsolvers.solve_qp(identity, -ref, -rows, -bounds, lb=low, ub=high, solver="osqp")
             cold.append(time.perf_counter() - start)
@@ -129,10 +162,11 @@ def main() -> int:
         ),
         "point_jacobian_us": _per_call(lambda: model.point_jacobian(q, 6, np.zeros(3))),
     }
-    report = {
+    report: dict[str, Any] = {
         "cycles": args.cycles,
         "barriers": args.barriers,
         "warm": _stats(warm),
+        "warm_iterations_median": float(np.median(iterations)),
         "cold_qpsolvers_osqp": _stats(cold),
         "passthrough": _stats(passthrough),
         "speedup_median": float(np.median(cold) / np.median(warm)),
@@ -140,22 +174,30 @@ def main() -> int:
         "max_abs_difference_rad_s": mismatch,
         "kinematics": kinematics,
         "numpy_add_6_us": _per_call(lambda: np.add(a, b), number=20000),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
     }
+    if other is not None:
+        report["warm_compare"] = _stats(compare)
+        report["compare_file"] = args.compare
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
     print(f"QP safety filter, {args.cycles} cycles, {args.barriers} barrier(s), side by side")
-    for name in ("warm", "cold_qpsolvers_osqp", "passthrough"):
+    for name in ("warm", "warm_compare", "cold_qpsolvers_osqp", "passthrough"):
+        if name not in report:
+            continue
         s = report[name]
         assert isinstance(s, dict)
         print(f"  {name:22s} median {s['median_us']:8.1f} us   p99 {s['p99_us']:8.1f} us")
     print(f"  speed-up (median)      {report['speedup_median']:.1f}x")
-    print(f"  statuses               {statuses}")
+    print(f"  statuses               {statuses}, median {report['warm_iterations_median']:.0f} "
+          "OSQP iterations")
     print(f"  max |dq_warm - dq_cold| {mismatch:.2e} rad/s")
     print("UR5e kinematics (new q each call, best of 5)")
     for name, value in kinematics.items():
         print(f"  {name:22s} {value:8.1f} us")
-    print(f"load gauge: np.add on 6 floats takes {report['numpy_add_6_us']:.2f} us")
+    print(f"load gauge: np.add on 6 floats takes {report['numpy_add_6_us']:.2f} us, "
+          f"load average {report['load_average']}")
     return 0
 
 
