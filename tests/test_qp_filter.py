@@ -431,3 +431,79 @@ def test_end_to_end_the_arm_never_closes_in_faster_than_the_barrier_allows() -> 
     # every step: d(k+1) - d(k) >= -gamma (d(k) - d_min) dt, up to second-order terms
     for before, after in itertools.pairwise(filtered):
         assert after - before >= -FILTER.gamma * (before - FILTER.d_min) * FILTER.dt - 1e-6
+
+
+def test_any_record_with_the_barrier_fields_gives_the_same_answer() -> None:
+    """Records that are not Barrier tuples (here a dataclass with lists) are read by name."""
+    from dataclasses import dataclass
+
+    @dataclass
+    class Pair:
+        link_index: int
+        robot_point: list[float]
+        normal: list[float]
+        distance: float
+        human_velocity: list[float] | None = None
+
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    down = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.5])
+    pairs = [
+        Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1, np.array([0.0, 0.0, 0.1])),
+        Barrier(3, MODEL.capsules(q).a[3], np.array([0.0, 0.6, 0.8]), 0.2),
+    ]
+    records = [
+        Pair(
+            p.link_index,
+            p.robot_point.tolist(),
+            p.normal.tolist(),
+            p.distance,
+            None if p.human_velocity is None else p.human_velocity.tolist(),
+        )
+        for p in pairs
+    ]
+    expected = SafetyFilter(MODEL).filter(q, down, pairs)
+    result = SafetyFilter(MODEL).filter(q, down, records)  # type: ignore[arg-type]
+    assert expected.found and expected.status == "solved"
+    assert result.status == expected.status
+    np.testing.assert_array_equal(result.dq, expected.dq)
+    _check_constraints(q, result, pairs, FILTER)
+
+
+def test_changing_pair_sets_between_cycles_give_fresh_answers() -> None:
+    """One filter fed pair sets of changing size and links (its cached per-link rows must
+    follow) answers like a new filter each cycle, and each answer is safe."""
+    rng = np.random.default_rng(7)
+    warm = SafetyFilter(MODEL)
+    for k in range(40):
+        q = np.array(MODEL.home) + 0.3 * rng.standard_normal(6)
+        caps = MODEL.capsules(q)
+        links = rng.choice(len(LINK_NAMES), size=int(rng.integers(1, 6)))
+        pairs = []
+        for link in links.tolist():
+            normal = rng.standard_normal(3)
+            point = caps.a[link] + rng.uniform() * (caps.b[link] - caps.a[link])
+            pairs.append(Barrier(link, point, normal / np.linalg.norm(normal), 0.06 + 0.02 * k % 5))
+        ref = rng.uniform(-2.0, 2.0, 6)
+        result = warm.filter(q, ref, pairs)
+        fresh = SafetyFilter(MODEL).filter(q, ref, pairs)
+        assert result.found and fresh.found
+        _check_constraints(q, result, pairs, warm)
+        assert np.linalg.norm(result.dq - ref) <= np.linalg.norm(fresh.dq - ref) + 1e-4
+
+
+def test_the_solver_settings_make_runs_repeatable() -> None:
+    """rho is adapted every fixed number of iterations (not by OSQP's timing rule), so two
+    filters given the same cycles take the same iterations to the same answers."""
+    runs = []
+    for _ in range(2):
+        flt = SafetyFilter(MODEL)
+        run = []
+        for k in range(30):
+            q = np.array(MODEL.home) + 0.02 * np.sin(0.05 * k + np.arange(6))
+            tcp = MODEL.tcp_position(q)
+            down = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.5])
+            result = flt.filter(q, down, [Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1)])
+            run.append((result.status, result.iterations, result.dq.tobytes()))
+        runs.append(run)
+    assert runs[0] == runs[1]

@@ -504,14 +504,14 @@ class SafetyFilter:
             gamma, d_min, n_links = self.gamma, self.d_min, len(self._link_names)
             generic = self._world_jacobian is None
             self._points = []
-            if not all(type(b) is Barrier for b in barriers):  # any record with the fields
-                barriers = [
-                    Barrier(b.link_index, b.robot_point, b.normal, b.distance, b.human_velocity)
-                    for b in barriers
-                ]
             # A NaN or inf anywhere propagates into `total`, checked once after the loop.
             total = 0.0
             try:
+                if not all(type(b) is Barrier for b in barriers):  # any record with the fields
+                    barriers = [
+                        Barrier(b.link_index, b.robot_point, b.normal, b.distance, b.human_velocity)
+                        for b in barriers
+                    ]
                 for link_index, point, normal, distance, velocity in barriers:
                     link = operator.index(link_index)
                     # arrays (the usual case) unpack fastest through tolist()
@@ -718,12 +718,14 @@ class SafetyFilter:
             solver.update(q=-ref, l=low, u=high, Ax=self._a_flat)
             result = solver.solve(raise_error=False)
             info = result.info
-            solution = np.array(result.x, dtype=np.float64)
+            solution = result.x
         status = int(info.status_val)
         iterations = int(info.iter)
         if status in (_OSQP_SOLVED, _OSQP_SOLVED_INACCURATE, _OSQP_MAX_ITER, _OSQP_TIME_LIMIT):
             # an unconverged iterate is still checked (and scaled if need be) by _filter
-            x: NDArray[np.float64] = solution
+            x: NDArray[np.float64] = (
+                solution if raw is not None else np.array(solution, dtype=np.float64)
+            )
             if math.isfinite(float(x @ x)):
                 return x, "solved" if status == _OSQP_SOLVED else str(info.status), "", iterations
             reason = "OSQP returned a non-finite solution"
