@@ -604,9 +604,14 @@ class SafetyFilter:
             return self._stop(start, status, reason, dropped)
 
         if result_status == "solved":
-            # enforce the box exactly, then check the barriers on what will be commanded
-            np.maximum(x, low_arr, out=x)
-            np.minimum(x, high_arr, out=x)
+            # enforce the box exactly (OSQP meets it to its tolerance only; most cycles no
+            # joint is at its bound and nothing needs clipping), then check the barriers
+            # on what will be commanded
+            x_list = x.tolist()
+            sub = operator.sub
+            if not (min(map(sub, x_list, box_low)) >= 0.0 <= min(map(sub, box_high, x_list))):
+                np.maximum(x, low_arr, out=x)
+                np.minimum(x, high_arr, out=x)
             rates = (rows @ x).tolist() if count else []
         if not all(map(operator.ge, rates, bounds)):
             # An inaccurate answer (OSQP stopped at its iteration cap). Solve exactly
