@@ -85,6 +85,14 @@ _B_ROWS: Final = np.array([_ROW[_ENDS[p][1]] for p in PARTS[:-1]] + [0])
 _WRISTS: Final = np.array([_ROW["left_wrist"], _ROW["right_wrist"]])
 _ELBOWS: Final = np.array([_ROW["left_elbow"], _ROW["right_elbow"]])
 _TORSO_ROWS: Final = np.array([_ROW[name] for name in _TORSO])
+# the same as plain ints (the float construction of from_array)
+_A_LIST: Final = tuple(int(i) for i in _A_ROWS)
+_B_LIST: Final = tuple(int(i) for i in _B_ROWS)
+_HANDS: Final = (
+    (1, _ROW["left_wrist"], _ROW["left_elbow"]),
+    (2, _ROW["right_wrist"], _ROW["right_elbow"]),
+)
+_TORSO_LIST: Final = tuple(_ROW[name] for name in _TORSO)
 
 
 @dataclass(frozen=True)
@@ -172,10 +180,20 @@ class HumanAvatar:
     body_radius: float
     velocity_a: FloatArray | None = None
     velocity_b: FloatArray | None = None
-    prepared: PreparedCapsules = field(init=False, repr=False, compare=False)
+    _prepared: PreparedCapsules | None = field(default=None, init=False, repr=False, compare=False)
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "prepared", PreparedCapsules.from_capsules(self.shapes))
+    @property
+    def prepared(self) -> PreparedCapsules:
+        """The shapes with the distance routine's constants precomputed.
+
+        Computed on first use (the coal path of the control loop never needs it); two
+        threads racing here compute the same value.
+        """
+        cached = self._prepared
+        if cached is None:
+            cached = PreparedCapsules.from_capsules(self.shapes)
+            object.__setattr__(self, "_prepared", cached)
+        return cached
 
     @classmethod
     def from_keypoints(
@@ -204,8 +222,11 @@ class HumanAvatar:
         avatar = cls.from_array(kp, vel, dimensions=dimensions)
         shapes = avatar.shapes
         # finite keypoints of absurd magnitude (say 1e308 m) overflow in the construction
-        if not (np.isfinite(shapes.a).all() and np.isfinite(shapes.b).all()
-                and np.isfinite(shapes.radius).all()):
+        if not (
+            np.isfinite(shapes.a).all()
+            and np.isfinite(shapes.b).all()
+            and np.isfinite(shapes.radius).all()
+        ):
             raise InvalidInputError("points", kp, "magnitudes too large: the avatar is not finite")
         return avatar
 
@@ -230,33 +251,43 @@ class HumanAvatar:
         dims = dimensions or _DEFAULT_DIMENSIONS
         kp = np.array(points, dtype=np.float64)
         kp.setflags(write=False)
-        a = kp[_A_ROWS]
-        b = kp[_B_ROWS]
+        # Written in plain floats: nine keypoints, where numpy's per-call overhead would
+        # dominate (the construction is the same as with arrays).
+        rows: list[list[float]] = kp.tolist()
+        a_rows = [rows[i] for i in _A_LIST]
+        b_rows = [rows[i] for i in _B_LIST]
         # Hands: palm centre beyond the wrist, along elbow -> wrist.
-        wrists = kp[_WRISTS]
-        along = wrists - kp[_ELBOWS]
-        length = np.sqrt(np.einsum("ij,ij->i", along, along))
-        scale = np.where(length > 1e-3, dims.hand_offset / np.maximum(length, 1e-3), 0.0)
-        palms = wrists + scale[:, None] * along
-        a[1:3] = palms
-        b[1:3] = palms
+        offset = dims.hand_offset
+        for part, wrist, elbow in _HANDS:
+            (wx, wy, wz), (ex, ey, ez) = rows[wrist], rows[elbow]
+            ux, uy, uz = wx - ex, wy - ey, wz - ez
+            length = math.sqrt(ux * ux + uy * uy + uz * uz)
+            k = offset / length if length > 1e-3 else 0.0
+            palm = [wx + k * ux, wy + k * uy, wz + k * uz]
+            a_rows[part] = b_rows[part] = palm
 
-        ls, rs, lh, rh = kp[_TORSO_ROWS].tolist()
-        centre = np.array(_torso_centre(ls, rs, lh, rh))
-        torso = kp[_TORSO_ROWS]
-        axis = (torso[0] + torso[1]) - (torso[2] + torso[3])  # 2 (shoulders - hips)
-        norm = math.sqrt(float(axis @ axis))
-        axis = axis / norm if norm > 2e-6 else np.array([0.0, 0.0, 1.0])
-        rel = torso - centre
-        along_axis = rel @ axis
-        radial = rel - along_axis[:, None] * axis
-        half_height = float(np.abs(along_axis).max())
-        body_radius = max(
-            dims.body_min_radius,
-            math.sqrt(float(np.einsum("ij,ij->i", radial, radial).max())) + dims.body_margin,
-        )
-        a[7] = centre - half_height * axis
-        b[7] = centre + half_height * axis
+        ls, rs, lh, rh = torso = [rows[i] for i in _TORSO_LIST]
+        cx, cy, cz = _torso_centre(ls, rs, lh, rh)
+        # 2 (shoulders - hips)
+        nx = (ls[0] + rs[0]) - (lh[0] + rh[0])
+        ny = (ls[1] + rs[1]) - (lh[1] + rh[1])
+        nz = (ls[2] + rs[2]) - (lh[2] + rh[2])
+        norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+        if norm > 2e-6:
+            nx, ny, nz = nx / norm, ny / norm, nz / norm
+        else:
+            nx, ny, nz = 0.0, 0.0, 1.0
+        half_height = 0.0
+        radial2 = 0.0
+        for px, py, pz in torso:
+            rx, ry, rz = px - cx, py - cy, pz - cz
+            h = rx * nx + ry * ny + rz * nz
+            qx, qy, qz = rx - h * nx, ry - h * ny, rz - h * nz
+            half_height = max(half_height, abs(h))
+            radial2 = max(radial2, qx * qx + qy * qy + qz * qz)
+        body_radius = max(dims.body_min_radius, math.sqrt(radial2) + dims.body_margin)
+        a_rows[7] = [cx - half_height * nx, cy - half_height * ny, cz - half_height * nz]
+        b_rows[7] = [cx + half_height * nx, cy + half_height * ny, cz + half_height * nz]
         radius = np.array(
             [
                 dims.head_radius,
@@ -269,20 +300,22 @@ class HumanAvatar:
                 body_radius,
             ]
         )
-        shapes = Capsules(a, b, radius, PARTS)
+        shapes = Capsules(np.array(a_rows), np.array(b_rows), radius, PARTS)
 
         velocity_a = velocity_b = None
         if velocities is not None:
-            vel = np.asarray(velocities, dtype=np.float64)
-            velocity_a = vel[_A_ROWS]
-            velocity_b = vel[_B_ROWS]
-            torso_v = vel[_TORSO_ROWS].mean(axis=0)
-            velocity_a[7] = torso_v
-            velocity_b[7] = torso_v
+            vrows: list[list[float]] = np.asarray(velocities, dtype=np.float64).tolist()
+            t0, t1, t2, t3 = (vrows[i] for i in _TORSO_LIST)
+            torso_v = [(t0[c] + t1[c] + t2[c] + t3[c]) / 4.0 for c in range(3)]
+            va_rows = [vrows[i] for i in _A_LIST]
+            vb_rows = [vrows[i] for i in _B_LIST]
+            va_rows[7] = vb_rows[7] = torso_v
+            velocity_a = np.array(va_rows)
+            velocity_b = np.array(vb_rows)
         return cls(
             shapes=shapes,
             keypoints={name: kp[row] for row, name in enumerate(KEYPOINTS)},
-            body_centre=centre,
+            body_centre=np.array((cx, cy, cz)),
             body_half_height=half_height,
             body_radius=body_radius,
             velocity_a=velocity_a,

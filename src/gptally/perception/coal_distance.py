@@ -114,6 +114,41 @@ def _segment_frames(a: FloatArray, b: FloatArray) -> tuple[FloatArray, FloatArra
     return rotations, 0.5 * (a + b), length.tolist()
 
 
+def _segment_frame_rows(
+    a: list[list[float]], b: list[list[float]]
+) -> tuple[list[float], list[tuple[float, float, float]], list[float], list[tuple[float, ...]]]:
+    """:func:`_segment_frames` in plain floats (cheaper for the avatar's 8 parts).
+
+    Returns:
+        The rotations flattened row-major (9 floats per segment, columns x, y, z), the
+        centres, the lengths and the axes ``b - a``.
+    """
+    rotations: list[float] = []
+    centres: list[tuple[float, float, float]] = []
+    lengths: list[float] = []
+    axes: list[tuple[float, ...]] = []
+    for (ax, ay, az), (bx, by, bz) in zip(a, b, strict=True):
+        dx, dy, dz = bx - ax, by - ay, bz - az
+        length = math.sqrt(dx * dx + dy * dy + dz * dz)
+        if length <= 1e-12:
+            zx, zy, zz = 0.0, 0.0, 1.0
+        else:
+            zx, zy, zz = dx / length, dy / length, dz / length
+        # x = helper x z with helper = e_x (or e_y when z is close to e_x)
+        if abs(zx) < 0.9:
+            xx, xy, xz = 0.0, -zz, zy
+        else:
+            xx, xy, xz = zz, 0.0, -zx
+        norm = math.sqrt(xx * xx + xy * xy + xz * xz)
+        xx, xy, xz = xx / norm, xy / norm, xz / norm
+        yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+        rotations += (xx, yx, zx, xy, yy, zy, xz, yz, zz)
+        centres.append((0.5 * (ax + bx), 0.5 * (ay + by), 0.5 * (az + bz)))
+        lengths.append(length)
+        axes.append((dx, dy, dz))
+    return rotations, centres, lengths, axes
+
+
 class CoalDistance:
     """Closest arm/avatar pair with one C++ call per control cycle.
 
@@ -163,6 +198,10 @@ class CoalDistance:
             for j in self._human_ids:
                 self._geometry.addCollisionPair(pin.CollisionPair(i, j))
         self._geometry_data = pin.GeometryData(self._geometry)
+        # the avatar's geometry objects and their capsules, looked up once (the model's
+        # object list does not change after this point)
+        objects = self._geometry.geometryObjects
+        self._human_objects = [(objects[k], objects[k].geometry) for k in self._human_ids]
         # one buffer per link with only that link's pairs active (for all_pairs)
         self._link_buffers = []
         for i in range(len(robot_ids)):
@@ -174,10 +213,6 @@ class CoalDistance:
         self._parts = parts
         self._avatar: HumanAvatar | None = None
         self._human_names: tuple[str, ...] = ()
-        self._human_a = np.zeros((parts, 3))
-        self._human_d = np.zeros((parts, 3))
-        self._human_inv_len2 = np.zeros(parts)
-        self._human_radius = np.zeros(parts)
         self._human_radius_list: list[float] = []
         self._human_a_list: list[tuple[float, ...]] = []
         self._human_d_list: list[tuple[float, ...]] = []
@@ -226,32 +261,31 @@ class CoalDistance:
             raise InvalidInputError(
                 "avatar", len(capsules), f"the engine was built for {self._parts} parts"
             )
-        if not (
+        a_rows: list[list[float]] = np.asarray(capsules.a, dtype=np.float64).tolist()
+        b_rows: list[list[float]] = np.asarray(capsules.b, dtype=np.float64).tolist()
+        radii: list[float] = np.asarray(capsules.radius, dtype=np.float64).reshape(-1).tolist()
+        # one sum of floats: NaN/inf iff an entry is (or on overflow, then checked exactly)
+        if not math.isfinite(sum(radii) + sum(sum(row) for row in a_rows + b_rows)) and not (
             np.isfinite(capsules.a).all()
             and np.isfinite(capsules.b).all()
             and np.isfinite(capsules.radius).all()
         ):
             raise InvalidInputError("avatar", capsules, "contains NaN or infinite values")
-        objects = self._geometry.geometryObjects
-        rotations, centres, lengths = _segment_frames(
-            np.asarray(capsules.a, dtype=np.float64), np.asarray(capsules.b, dtype=np.float64)
-        )
-        radii = np.asarray(capsules.radius, dtype=np.float64).tolist()
-        for k, obj_id in enumerate(self._human_ids):
-            obj = objects[obj_id]
-            obj.placement = pin.SE3(rotations[k], centres[k])
-            shape = obj.geometry
+        rotations, centres, lengths, directions = _segment_frame_rows(a_rows, b_rows)
+        rotation_array = np.array(rotations).reshape(-1, 3, 3)
+        centre_array = np.array(centres)
+        for k, (obj, shape) in enumerate(self._human_objects):
+            obj.placement = pin.SE3(rotation_array[k], centre_array[k])
             shape.radius = radii[k]
             shape.halfLength = 0.5 * lengths[k]
-        self._human_a = np.array(capsules.a, dtype=np.float64)
-        self._human_d = np.array(capsules.b, dtype=np.float64) - self._human_a
-        len2 = np.einsum("ij,ij->i", self._human_d, self._human_d)
-        self._human_inv_len2 = np.where(len2 > 1e-18, 1.0 / np.maximum(len2, 1e-18), 0.0)
-        self._human_radius = np.asarray(capsules.radius, dtype=np.float64).copy()
-        self._human_radius_list = self._human_radius.tolist()
-        self._human_a_list = [tuple(row) for row in self._human_a.tolist()]
-        self._human_d_list = [tuple(row) for row in self._human_d.tolist()]
-        self._human_inv_len2_list = self._human_inv_len2.tolist()
+        inv_len2 = []
+        for dx, dy, dz in directions:
+            len2 = dx * dx + dy * dy + dz * dz
+            inv_len2.append(1.0 / len2 if len2 > 1e-18 else 0.0)
+        self._human_radius_list = radii
+        self._human_a_list = [tuple(row) for row in a_rows]
+        self._human_d_list = directions
+        self._human_inv_len2_list = inv_len2
         self._human_names = capsules.names
         self._avatar = avatar if isinstance(avatar, HumanAvatar) else None
         va = self._avatar.velocity_a if self._avatar is not None else None
