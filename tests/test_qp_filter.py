@@ -19,7 +19,9 @@ from gptally.robot.qp_filter import QPBackendNotInstalledError
 
 MODEL = UR5e()
 FILTER = SafetyFilter(MODEL)
-SLOW_PATH = SafetyFilter(MODEL, fast_path=False)
+# OSQP every cycle (no closed-form projection first)
+OSQP_ONLY = SafetyFilter(MODEL, closed_form=False)
+SLOW_PATH = SafetyFilter(MODEL, fast_path=False, closed_form=False)
 # the generic path: one qpsolvers.solve_problem call per cycle (with OSQP here)
 GENERIC = SafetyFilter(MODEL, solver="qpsolvers:osqp")
 VMAX = np.asarray(MODEL.velocity_limit)
@@ -81,7 +83,7 @@ def test_barriers_and_limits_hold_for_random_states(
     data: st.DataObject, q: np.ndarray, ref: np.ndarray
 ) -> None:
     pairs = data.draw(barriers(q))
-    for flt in (FILTER, SLOW_PATH, GENERIC):
+    for flt in (FILTER, OSQP_ONLY, SLOW_PATH, GENERIC):
         result = flt.filter(q, ref, pairs)
         if result.found:
             _check_constraints(q, result, pairs, flt)
@@ -141,6 +143,11 @@ def test_the_solution_is_the_closest_safe_velocity(
     # a safe velocity exists: the filter must find one, and none farther than the optimum
     assert result.found, result.reason
     assert np.linalg.norm(result.dq - ref) <= np.linalg.norm(reference - ref) + 1e-4
+    if result.status == "projected":  # the closed form is the optimum itself
+        np.testing.assert_allclose(result.dq, reference, atol=1e-6)
+    osqp = OSQP_ONLY.filter(q, ref, pairs)
+    assert osqp.found and osqp.status != "projected", osqp.reason
+    assert np.linalg.norm(osqp.dq - ref) <= np.linalg.norm(reference - ref) + 1e-4
 
 
 def test_barrier_slows_an_approach() -> None:
@@ -148,14 +155,19 @@ def test_barrier_slows_an_approach() -> None:
     tcp = MODEL.tcp_position(q)
     down = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.5])
     hand_below = Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1)  # hand 0.1 m below the TCP
-    result = FILTER.filter(q, down, [hand_below])
-    assert result.found and result.status == "solved"
-    rate = np.array([0, 0, 1.0]) @ MODEL.point_jacobian(q, 6, tcp) @ result.dq
     bound = -FILTER.gamma * (0.1 - FILTER.d_min)
-    # on the bound, with the filter's margin to spare
-    assert bound - TOL <= rate <= bound + FILTER.margin + 1e-5
-    assert result.active == ("barrier[0]:gripper",)
-    assert result.iterations > 0 and result.solve_time > 0.0
+    # one binding barrier: the closed-form projection (exact), or OSQP (to its tolerance)
+    for flt, status, slack in ((FILTER, "projected", 1e-12), (OSQP_ONLY, "solved", 1e-5)):
+        result = flt.filter(q, down, [hand_below])
+        assert result.found and result.status == status
+        rate = np.array([0, 0, 1.0]) @ MODEL.point_jacobian(q, 6, tcp) @ result.dq
+        # on the bound, with the filter's margin to spare
+        assert bound - TOL <= rate <= bound + FILTER.margin + slack
+        assert result.active == ("barrier[0]:gripper",)
+        assert result.solve_time > 0.0
+        assert (result.iterations > 0) == (status == "solved")
+    exact = FILTER.filter(q, down, [hand_below]).dq
+    np.testing.assert_allclose(OSQP_ONLY.filter(q, down, [hand_below]).dq, exact, atol=1e-5)
 
 
 def test_too_close_means_moving_away() -> None:
@@ -171,10 +183,14 @@ def test_too_close_means_moving_away() -> None:
 def test_velocity_limits_clip_a_fast_reference() -> None:
     ref = np.array([5.0, -5.0, 0.1, 0.0, 0.0, 4.0])
     result = FILTER.filter(MODEL.home, ref, [])
-    assert result.found and result.status == "solved"
-    np.testing.assert_allclose(result.dq, np.clip(ref, -VMAX, VMAX), atol=1e-5)  # OSQP eps
-    assert f"velocity:{JOINT_NAMES[0]}" in result.active
-    assert f"velocity:{JOINT_NAMES[5]}" in result.active
+    assert result.found and result.status == "projected"
+    np.testing.assert_array_equal(result.dq, np.clip(ref, -VMAX, VMAX))  # the clip, exactly
+    osqp = OSQP_ONLY.filter(MODEL.home, ref, [])
+    assert osqp.found and osqp.status == "solved"
+    np.testing.assert_allclose(osqp.dq, np.clip(ref, -VMAX, VMAX), atol=1e-5)  # OSQP eps
+    for answer in (result, osqp):
+        assert f"velocity:{JOINT_NAMES[0]}" in answer.active
+        assert f"velocity:{JOINT_NAMES[5]}" in answer.active
 
 
 def test_position_limits_over_one_step() -> None:
@@ -204,13 +220,14 @@ def test_infeasible_means_stop_with_a_reason() -> None:
         Barrier(6, tcp, np.array([1.0, 0.0, 0.0]), -0.5),
         Barrier(6, tcp, np.array([-1.0, 0.0, 0.0]), -0.5),
     ]
-    result = FILTER.filter(q, np.ones(6), pairs)
-    assert not result.found and result.status == "infeasible"
-    np.testing.assert_array_equal(result.dq, np.zeros(6))
-    assert "gripper" in result.reason and "barrier" in result.reason
-    # and the next, feasible cycle works again
-    ok = FILTER.filter(q, np.full(6, 5.0), [])
-    assert ok.found and ok.status == "solved"
+    for flt, recovered in ((FILTER, "projected"), (OSQP_ONLY, "solved")):
+        result = flt.filter(q, np.ones(6), pairs)
+        assert not result.found and result.status == "infeasible"
+        np.testing.assert_array_equal(result.dq, np.zeros(6))
+        assert "gripper" in result.reason and "barrier" in result.reason
+        # and the next, feasible cycle works again
+        ok = flt.filter(q, np.full(6, 5.0), [])
+        assert ok.found and ok.status == recovered
 
 
 def test_a_thin_feasible_set_is_solved_not_reported_infeasible() -> None:
@@ -301,7 +318,8 @@ def test_the_problem_is_built_once_and_warm_started(monkeypatch: pytest.MonkeyPa
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(osqp.OSQP, "setup", counting_setup)
-    warm = SafetyFilter(MODEL, check_every=10)
+    # closed_form=False: OSQP every cycle (with it, these cycles have a closed form)
+    warm = SafetyFilter(MODEL, check_every=10, closed_form=False)
     assert len(setups) == 1
     warm_iterations, cold_iterations = [], []
     for k in range(30):  # a smooth approach towards a hand below the gripper
@@ -312,7 +330,8 @@ def test_the_problem_is_built_once_and_warm_started(monkeypatch: pytest.MonkeyPa
         result = warm.filter(q, down, pair)
         assert result.found and result.status == "solved"
         warm_iterations.append(result.iterations)
-        cold_iterations.append(SafetyFilter(MODEL).filter(q, down, pair).iterations)
+        cold = SafetyFilter(MODEL, closed_form=False)
+        cold_iterations.append(cold.filter(q, down, pair).iterations)
     # one setup for the warm filter whatever the number of cycles (+1 per cold filter)
     assert len(setups) == 1 + 30
     # warm-starting from the previous cycle's solution: far fewer iterations than cold
@@ -355,10 +374,11 @@ def test_a_person_walking_in_makes_the_arm_back_off() -> None:
     up = np.array([0.0, 0.0, 1.0])
     # far enough that a still hand allows anything, but the hand rises at 0.5 m/s
     rising = Barrier(6, tcp, up, 0.2, np.array([0.0, 0.0, 0.5]))
-    result = FILTER.filter(q, np.zeros(6), [rising])
-    assert result.found and result.status == "solved"
-    rate = up @ MODEL.point_jacobian(q, 6, tcp) @ result.dq
-    assert rate >= 0.5 - FILTER.gamma * (0.2 - FILTER.d_min) - TOL > 0.0
+    for flt, status in ((FILTER, "projected"), (OSQP_ONLY, "solved")):
+        result = flt.filter(q, np.zeros(6), [rising])
+        assert result.found and result.status == status
+        rate = up @ MODEL.point_jacobian(q, 6, tcp) @ result.dq
+        assert rate >= 0.5 - FILTER.gamma * (0.2 - FILTER.d_min) - TOL > 0.0
     bad = Barrier(6, tcp, up, 0.2, np.array([0.0, math.nan, 0.0]))
     assert FILTER.filter(q, np.zeros(6), [bad]).status == "invalid_input"
 
@@ -464,7 +484,7 @@ def test_any_record_with_the_barrier_fields_gives_the_same_answer() -> None:
     ]
     expected = SafetyFilter(MODEL).filter(q, down, pairs)
     result = SafetyFilter(MODEL).filter(q, down, records)  # type: ignore[arg-type]
-    assert expected.found and expected.status == "solved"
+    assert expected.found and expected.status in ("projected", "solved")
     assert result.status == expected.status
     np.testing.assert_array_equal(result.dq, expected.dq)
     _check_constraints(q, result, pairs, FILTER)
@@ -475,6 +495,7 @@ def test_changing_pair_sets_between_cycles_give_fresh_answers() -> None:
     follow) answers like a new filter each cycle, and each answer is safe."""
     rng = np.random.default_rng(7)
     warm = SafetyFilter(MODEL)
+    statuses = set()
     for k in range(40):
         q = np.array(MODEL.home) + 0.3 * rng.standard_normal(6)
         caps = MODEL.capsules(q)
@@ -490,6 +511,9 @@ def test_changing_pair_sets_between_cycles_give_fresh_answers() -> None:
         assert result.found and fresh.found
         _check_constraints(q, result, pairs, warm)
         assert np.linalg.norm(result.dq - ref) <= np.linalg.norm(fresh.dq - ref) + 1e-4
+        statuses.add(result.status)
+    # closed-form and OSQP cycles interleave (OSQP warm-starts from closed-form answers)
+    assert {"passthrough", "projected", "solved"} <= statuses
 
 
 def test_the_solver_settings_make_runs_repeatable() -> None:

@@ -198,8 +198,11 @@ class FilterResult(NamedTuple):
         dq: the joint velocity to command, shape ``(n,)`` [rad/s]; zeros when not found.
         found: True when ``dq`` satisfies every constraint (reference passed or solved).
         status: found: ``"passthrough"`` (reference already safe, returned unchanged),
-            ``"solved"``, ``"exact"`` (OSQP stopped inaccurate or reported infeasibility,
-            and the exact fallback solve found the optimum), ``"scaled"`` (an inaccurate
+            ``"projected"`` (the exact optimum in closed form: the reference clipped to
+            the joint box, or projected onto the one binding barrier, see
+            ``SafetyFilter(closed_form=...)``), ``"solved"`` (by OSQP), ``"exact"``
+            (OSQP stopped inaccurate or reported infeasibility, and the exact fallback
+            solve found the optimum), ``"scaled"`` (an inaccurate
             solver answer, scaled down until it meets every barrier); not found:
             ``"infeasible"`` (confirmed by the exact solve on the OSQP path), ``"solver_failed"``,
             ``"invalid_input"``, ``"constraint_violation"`` (a solver answer failed the
@@ -248,6 +251,12 @@ class SafetyFilter:
             (0: OSQP's own rule, which depends on the measured setup time and so varies
             from run to run). Every 20 iterations halves the median iteration count of
             warm-started solves along a trajectory here compared with OSQP's rule.
+        closed_form: before OSQP, try two projections of ``dq_ref`` that have a closed
+            form: onto the joint box (when only it binds) and onto the one barrier
+            farthest from ``dq_ref`` (when only it binds, the usual case along a
+            trajectory). Either is used only if it meets every constraint, which makes it
+            the exact optimum (status ``"projected"``); otherwise OSQP solves as usual,
+            warm-started from the last answer.
 
     Raises:
         InvalidInputError: a bad argument or an unknown solver name.
@@ -273,6 +282,7 @@ class SafetyFilter:
         polish: bool = False,
         fast_path: bool = True,
         adaptive_rho_interval: int = 20,
+        closed_form: bool = True,
     ) -> None:
         self.model: Final[BarrierModel] = model if model is not None else UR5e()
         self.dt: Final = _positive("dt", dt)
@@ -285,6 +295,8 @@ class SafetyFilter:
         if self.margin < 0.0:
             raise InvalidInputError("margin", margin, "must be >= 0")
         self.solver: Final = solver
+        self.closed_form: Final = bool(closed_form)
+        self._warm_x: NDArray[np.float64] | None = None  # OSQP's next warm start
         self._lower = np.array(self.model.lower, dtype=np.float64)
         self._upper = np.array(self.model.upper, dtype=np.float64)
         self._vmax = np.array(self.model.velocity_limit, dtype=np.float64)
@@ -499,6 +511,7 @@ class SafetyFilter:
         links: list[int] = []
         bounds: list[float] = []
         distances: list[float] = []
+        rates_ref: list[float] | None = None
         if count:
             wrenches: list[float] = []  # count x 6, flat
             gamma, d_min, n_links = self.gamma, self.d_min, len(self._link_names)
@@ -562,15 +575,33 @@ class SafetyFilter:
             if not math.isfinite(total):
                 return self._stop(start, "invalid_input", "a barrier contains NaN or inf", dropped)
             rows = self._rows(q_arr, links, wrenches)
-            if passes:
-                passes = all(map(operator.ge, (rows @ ref).tolist(), bounds))
+            if passes:  # the reference's barrier rates (None: it leaves the joint box)
+                rates_ref = (rows @ ref).tolist()
+                passes = all(map(operator.ge, rates_ref, bounds))
         else:
             rows = self._rows_buffer[:0]
+            rates_ref = [] if passes else None
 
         if passes:  # the reference already satisfies every constraint
             return FilterResult(
                 ref.copy(), True, "passthrough", time.perf_counter() - start, dropped=dropped
             )
+
+        if self.closed_form:
+            projected = self._projection(ref, ref_list, rows, bounds, rates_ref, box_low, box_high)
+            if projected is not None:  # the exact optimum, without OSQP
+                optimum, optimum_rates = projected
+                self._warm_x = optimum
+                return FilterResult(
+                    optimum,
+                    True,
+                    "projected",
+                    time.perf_counter() - start,
+                    self._active(optimum.tolist(), box_low, box_high, optimum_rates, bounds, links),
+                    "",
+                    0,
+                    dropped,
+                )
 
         low_arr = self._box_low
         high_arr = self._box_high
@@ -645,6 +676,55 @@ class SafetyFilter:
             dropped,
         )
 
+    def _projection(
+        self,
+        ref: NDArray[np.float64],
+        ref_list: list[float],
+        rows: NDArray[np.float64],
+        bounds: list[float],
+        rates_ref: list[float] | None,
+        box_low: list[float],
+        box_high: list[float],
+    ) -> tuple[NDArray[np.float64], list[float]] | None:
+        """The QP's optimum in closed form, when one of two projections is feasible.
+
+        The feasible set P (joint box and every barrier, with the barrier rates asked
+        ``margin`` above their bounds as on the OSQP path) lies inside the joint box and
+        inside each barrier's half-space. So the projection of ``dq_ref`` onto any one of
+        these supersets, if it lies in P, is the minimiser over P: the exact optimum.
+        Tried: the clip to the box (when ``dq_ref`` leaves the box), else the projection
+        onto the half-space farthest from ``dq_ref`` (the only candidate when a single
+        barrier binds). Returns the answer and its barrier rates if it is in the box,
+        meets every barrier bound (and the margin, to 1e-9), else None.
+        """
+        margin = self.margin
+        if rates_ref is None:  # the reference leaves the box: its clip
+            x = np.array(
+                [min(max(r, lo), hi) for r, lo, hi in zip(ref_list, box_low, box_high, strict=True)]
+            )
+        else:  # inside the box: the half-space farthest from the reference
+            norms = np.einsum("ij,ij->i", rows, rows).tolist()
+            best, farthest = -1, 0.0
+            for i, (rate, bound, norm) in enumerate(zip(rates_ref, bounds, norms, strict=True)):
+                gap = bound + margin - rate
+                if gap > 0.0 and gap * gap > farthest * norm:  # gap^2 / norm > farthest
+                    best, farthest = i, gap * gap / norm
+            if best < 0:
+                return None
+            x = ref + ((bounds[best] + margin - rates_ref[best]) / norms[best]) * rows[best]
+            x_list = x.tolist()
+            sub = operator.sub
+            if not (min(map(sub, x_list, box_low)) >= 0.0 <= min(map(sub, box_high, x_list))):
+                return None
+        rates: list[float] = (rows @ x).tolist() if len(bounds) else []
+        if not all(map(operator.ge, rates, bounds)):
+            return None
+        if not all(r >= b + margin - 1e-9 for r, b in zip(rates, bounds, strict=True)):
+            return None
+        if not math.isfinite(float(x @ x)):
+            return None
+        return x, rates
+
     def _exact(
         self,
         ref: NDArray[np.float64],
@@ -709,6 +789,9 @@ class SafetyFilter:
             data[:, 1 + count : 1 + self._used_rows] = 0.0
         self._used_rows = count
         solver, raw = self._osqp, self._raw
+        if self._warm_x is not None:  # the last cycles were answered in closed form
+            solver.warm_start(x=self._warm_x)
+            self._warm_x = None
         if raw is not None:
             # positional arguments: (q, l, u) and (P_x, P_i, A_x, A_i); None = unchanged
             raw.update_data_vec(-ref, low, high if self._upper_changed else None)
