@@ -202,6 +202,9 @@ class CoalDistance:
         # object list does not change after this point)
         objects = self._geometry.geometryObjects
         self._human_objects = [(objects[k], objects[k].geometry) for k in self._human_ids]
+        # live handles on the distance results (the buffer is not resized either)
+        results = self._geometry_data.distanceResults
+        self._results = [results[k] for k in range(len(results))]
         # one buffer per link with only that link's pairs active (for all_pairs)
         self._link_buffers = []
         for i in range(len(robot_ids)):
@@ -348,7 +351,7 @@ class CoalDistance:
                 self.model, self._data, self._geometry, self._geometry_data, qa
             )
         i, j = divmod(index, self._parts)
-        return self._pair(self._geometry_data.distanceResults[index], i, j, qd is not None)
+        return self._pair(self._results[index], i, j, qd is not None)
 
     def all_pairs(self, q: ArrayLike, qd: ArrayLike | None = None) -> tuple[ClosestPair, ...]:
         """For every arm capsule (link), its closest pair with the avatar.

@@ -129,6 +129,7 @@ _EYE_SLOTS = np.array([0, 7, 14])
 _SKEW_SLOTS = np.array([4, 5, 9, 11, 15, 16])
 _SKEW_SOURCE = np.array([2, 1, 2, 0, 1, 0])
 _SKEW_SIGN = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
+_FLOAT64: Final = np.dtype(np.float64)
 _CROSS_A = np.array([1, 2, 0])
 _CROSS_B = np.array([2, 0, 1])
 
@@ -284,6 +285,13 @@ class UR5e:
 
     def _update(self, q: ArrayLike) -> None:
         """Run one kinematics pass at ``q`` unless it is the cached configuration."""
+        if (
+            type(q) is np.ndarray
+            and q.dtype is _FLOAT64
+            and q.shape == (6,)
+            and q.tobytes() == self._q_key
+        ):
+            return  # the same values as the last (validated) configuration
         array = self._as_q(q)
         key = array.tobytes()
         if key == self._q_key:
