@@ -15,8 +15,11 @@ Two implementations of the distance step are timed side by side:
 It also times the per-link pairs the QP consumes (numpy ``all_pairs_from_capsules`` and
 ``CoalDistance.all_pairs``) and
 ``SafetyFilter.filter`` warm-started along a smooth trajectory with those pairs as barriers.
-``qp_median_us`` is the median over the calls that solved the QP; the calls whose
-reference was already safe (returned unchanged without a solve) are reported apart.
+``qp_median_us`` is the median over the calls that solved the QP (status ``"projected"``:
+the exact optimum in closed form, or ``"solved"`` etc.: by warm-started OSQP); the calls
+whose reference was already safe (returned unchanged without a solve) are reported apart,
+and so are the two kinds of solves. ``qp_osqp_only`` is the same trajectory with
+``SafetyFilter(closed_form=False)`` (OSQP on every solve), timed in alternating blocks.
 
 Run: ``python benchmarks/safety_cycle.py [--json] [--cycles N]``.
 Targets (issue 3): cycle median <= 100 us and p99 <= 500 us; QP median <= 60 us.
@@ -135,6 +138,9 @@ def run(cycles: int, seed: int = 0) -> dict[str, Any]:
         "all_pairs_numpy": pairs,
         "all_pairs_coal": pairs_coal,
         "qp_median_us": None if qp is None else qp["median_us"],
+        "qp_osqp_only_median_us": None
+        if qp is None or not qp.get("osqp_only")
+        else qp["osqp_only"]["median_us"],
         "qp": qp,
         "qp_note": None if qp is not None else "gptally.robot.qp_filter not available",
         "cycles": cycles,
@@ -156,6 +162,10 @@ def _qp(arm: UR5e, avatar: HumanAvatar, cycles: int) -> dict[str, Any] | None:
     except ImportError:
         return None
     qp_filter = SafetyFilter(arm, max_barriers=len(arm.link_names))
+    try:
+        osqp_only: Any = SafetyFilter(arm, max_barriers=len(arm.link_names), closed_form=False)
+    except TypeError:  # a qp_filter without the closed-form answers
+        osqp_only = None
     dt = 0.002
     home = np.asarray(arm.home)
     steps = []
@@ -170,15 +180,30 @@ def _qp(arm: UR5e, avatar: HumanAvatar, cycles: int) -> dict[str, Any] | None:
         ]
         steps.append((q, dq_ref, barriers))
     statuses: list[str] = []
+    other_statuses: list[str] = []
 
     def step(k: int) -> None:
         q, dq_ref, barriers = steps[k]
         statuses.append(qp_filter.filter(q, dq_ref, barriers).status)
 
+    def other_step(k: int) -> None:
+        q, dq_ref, barriers = steps[k]
+        other_statuses.append(osqp_only.filter(q, dq_ref, barriers).status)
+
     for k in range(500):  # warm-up along the start of the trajectory, not timed
         step(k)
+        if osqp_only is not None:
+            other_step(k)
     statuses.clear()
-    samples = _time(lambda k: step(k + 500), cycles, warmup=0)
+    other_statuses.clear()
+    # blocks of 100 cycles alternate between the two filters (the same machine load)
+    samples: list[float] = []
+    other: list[float] = []
+    for first in range(500, cycles + 500, 100):
+        count = min(100, cycles + 500 - first)
+        samples += _time(lambda k, first=first: step(first + k), count, warmup=0)
+        if osqp_only is not None:
+            other += _time(lambda k, first=first: other_step(first + k), count, warmup=0)
     # The target is per warm-started *solve*: a reference that already satisfies every
     # constraint is returned without calling OSQP ("passthrough"), and mixing those
     # cheap calls in would pull the median down. The solve statistics are the headline.
@@ -189,6 +214,14 @@ def _qp(arm: UR5e, avatar: HumanAvatar, cycles: int) -> dict[str, Any] | None:
     out["all_calls"] = _stats(samples)
     out["passthrough"] = _stats(passthrough) if passthrough else None
     out["statuses"] = {s: statuses.count(s) for s in sorted(set(statuses))}
+    for name, keep in (("projected", {"projected"}), ("osqp", {"solved", "exact", "scaled"})):
+        chosen = [t for t, s in zip(samples, statuses, strict=True) if s in keep]
+        out[f"solves_{name}"] = _stats(chosen) if chosen else None
+    if osqp_only is not None:
+        other_solves = [
+            t for t, s in zip(other, other_statuses, strict=True) if s != "passthrough"
+        ]
+        out["osqp_only"] = _stats(other_solves) if other_solves else None
     return out
 
 
@@ -217,6 +250,13 @@ def main() -> None:
     if qp is not None:
         print(f"  {'QP filter, all calls':34s} median {qp['all_calls']['median_us']:8.1f} us   "
               f"({qp['solves']} solves of {sum(qp['statuses'].values())} calls: {qp['statuses']})")
+        for label, key in (("  of which closed form", "solves_projected"),
+                           ("  of which OSQP", "solves_osqp"),
+                           ("QP filter, OSQP every solve", "osqp_only")):
+            stats = qp.get(key)
+            if stats:
+                print(f"  {label:34s} median {stats['median_us']:8.1f} us   "
+                      f"p99 {stats['p99_us']:8.1f} us")
     print(f"  targets: cycle median <= 100 us, p99 <= 500 us, QP solve median <= 60 us; "
           f"cycle meets targets: {result['meets_targets']}, QP: {result['qp_meets_target']}")
 

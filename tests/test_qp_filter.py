@@ -531,3 +531,18 @@ def test_the_solver_settings_make_runs_repeatable() -> None:
             run.append((result.status, result.iterations, result.dq.tobytes()))
         runs.append(run)
     assert runs[0] == runs[1]
+
+
+def test_a_barrier_the_joints_cannot_serve_is_infeasible_not_a_crash() -> None:
+    """Shoulder-pan link, normal along its axis: no joint velocity changes that distance
+    (a zero row), and the pair is inside d_min: no safe velocity, stop with the reason."""
+    q = MODEL.home
+    point = MODEL.capsules(q).a[0]
+    pair = Barrier(0, point, np.array([0.0, 0.0, 1.0]), -0.1)
+    row = pair.normal @ MODEL.point_jacobian(q, 0, point)
+    assert np.allclose(row, 0.0)
+    for flt in (FILTER, OSQP_ONLY):
+        result = flt.filter(q, np.zeros(6), [pair])
+        assert not result.found and result.status == "infeasible", result
+        np.testing.assert_array_equal(result.dq, np.zeros(6))
+        assert LINK_NAMES[0] in result.reason

@@ -707,21 +707,24 @@ class SafetyFilter:
             best, farthest = -1, 0.0
             for i, (rate, bound, norm) in enumerate(zip(rates_ref, bounds, norms, strict=True)):
                 gap = bound + margin - rate
-                if gap > 0.0 and gap * gap > farthest * norm:  # gap^2 / norm > farthest
+                # the largest distance gap / |row| (rows the joints cannot move are skipped)
+                if gap > 0.0 and norm > 0.0 and gap * gap > farthest * norm:
                     best, farthest = i, gap * gap / norm
             if best < 0:
                 return None
             x = ref + ((bounds[best] + margin - rates_ref[best]) / norms[best]) * rows[best]
             x_list = x.tolist()
+            if not math.isfinite(sum(x_list)):
+                return None
             sub = operator.sub
             if not (min(map(sub, x_list, box_low)) >= 0.0 <= min(map(sub, box_high, x_list))):
                 return None
-        rates: list[float] = (rows @ x).tolist() if len(bounds) else []
-        if not all(map(operator.ge, rates, bounds)):
-            return None
-        if not all(r >= b + margin - 1e-9 for r, b in zip(rates, bounds, strict=True)):
-            return None
-        if not math.isfinite(float(x @ x)):
+        if not len(bounds):
+            return x, []
+        rates: list[float] = (rows @ x).tolist()
+        # x is finite: no NaN can hide in the minimum. Every bound met, and the margin to
+        # rounding (1e-9), i.e. x lies in the feasible set of the problem OSQP is given.
+        if not min(map(operator.sub, rates, bounds)) >= max(0.0, margin - 1e-9):
             return None
         return x, rates
 
