@@ -6,7 +6,9 @@ joint velocity drives the TCP down (against the barrier), so the filter has to s
 alternating blocks of 100 cycles (so that both see the same machine load):
 
 * ``warm``: ``SafetyFilter.filter(q, dq_ref, barriers)`` (the whole call: input checks,
-  barrier rows from pinocchio, OSQP update + warm-started solve, result check);
+  barrier rows from pinocchio, the closed-form answer when one barrier binds, else OSQP
+  update + warm-started solve, result check);
+* ``warm_osqp_only``: the same with ``SafetyFilter(closed_form=False)`` (OSQP every cycle);
 * ``cold``: ``qpsolvers.solve_qp(P, q, G, h, lb, ub, solver="osqp")`` on the same QP
   (a fresh OSQP setup every time), with the rows computed outside the timing, which
   favours the cold call.
@@ -76,6 +78,7 @@ def main() -> int:
 
     model = UR5e()
     flt = SafetyFilter(model, max_barriers=max(8, args.barriers))
+    osqp_only = SafetyFilter(model, max_barriers=max(8, args.barriers), closed_form=False)
     other: Any = None
     if args.compare:
         module = _load(args.compare)
@@ -111,6 +114,7 @@ def main() -> int:
     # same machine load; the warm filter still sees the cycles in order.
     warm: list[float] = []
     compare: list[float] = []
+    warm_osqp: list[float] = []
     cold: list[float] = []
     iterations: list[int] = []
     passthrough: list[float] = []
@@ -129,6 +133,10 @@ def main() -> int:
             statuses[result.status] = statuses.get(result.status, 0) + 1
             iterations.append(result.iterations)
             answers.append(result.dq)
+        for q, ref, pairs, *_ in chunk:
+            start = time.perf_counter()
+            osqp_only.filter(q, ref, pairs)
+            warm_osqp.append(time.perf_counter() - start)
         if other is not None:
             for q, ref, *_, other_pairs in chunk:
                 start = time.perf_counter()
@@ -167,6 +175,7 @@ def main() -> int:
         "barriers": args.barriers,
         "warm": _stats(warm),
         "warm_iterations_median": float(np.median(iterations)),
+        "warm_osqp_only": _stats(warm_osqp),
         "cold_qpsolvers_osqp": _stats(cold),
         "passthrough": _stats(passthrough),
         "speedup_median": float(np.median(cold) / np.median(warm)),
@@ -183,7 +192,7 @@ def main() -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(f"QP safety filter, {args.cycles} cycles, {args.barriers} barrier(s), side by side")
-    for name in ("warm", "warm_compare", "cold_qpsolvers_osqp", "passthrough"):
+    for name in ("warm", "warm_osqp_only", "warm_compare", "cold_qpsolvers_osqp", "passthrough"):
         if name not in report:
             continue
         s = report[name]
