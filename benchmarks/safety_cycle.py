@@ -155,6 +155,15 @@ def run(cycles: int, seed: int = 0) -> dict[str, Any]:
     }
 
 
+def _shifted(step: Callable[[int], None], first: int) -> Callable[[int], None]:
+    """``step`` with its cycle index offset by ``first``."""
+
+    def shifted(k: int) -> None:
+        step(first + k)
+
+    return shifted
+
+
 def _qp(arm: UR5e, avatar: HumanAvatar, cycles: int) -> dict[str, Any] | None:
     """Warm-started SafetyFilter.filter along a smooth trajectory, barriers = all_pairs."""
     try:
@@ -201,9 +210,9 @@ def _qp(arm: UR5e, avatar: HumanAvatar, cycles: int) -> dict[str, Any] | None:
     other: list[float] = []
     for first in range(500, cycles + 500, 100):
         count = min(100, cycles + 500 - first)
-        samples += _time(lambda k, first=first: step(first + k), count, warmup=0)
+        samples += _time(_shifted(step, first), count, warmup=0)
         if osqp_only is not None:
-            other += _time(lambda k, first=first: other_step(first + k), count, warmup=0)
+            other += _time(_shifted(other_step, first), count, warmup=0)
     # The target is per warm-started *solve*: a reference that already satisfies every
     # constraint is returned without calling OSQP ("passthrough"), and mixing those
     # cheap calls in would pull the median down. The solve statistics are the headline.
