@@ -248,12 +248,28 @@ class HumanAvatar:
             velocities: keypoint velocities, ``(9, 3)`` [m/s] (copied), or None.
             dimensions: radii and offsets; the documented defaults when None.
         """
-        dims = dimensions or _DEFAULT_DIMENSIONS
         kp = np.array(points, dtype=np.float64)
+        vrows = None if velocities is None else np.asarray(velocities, np.float64).tolist()
+        return cls._from_rows(kp.tolist(), vrows, dims=dimensions, array=kp)
+
+    @classmethod
+    def _from_rows(
+        cls,
+        rows: list[list[float]],
+        vrows: list[list[float]] | None,
+        *,
+        dims: AvatarDimensions | None = None,
+        array: FloatArray | None = None,
+    ) -> HumanAvatar:
+        """:meth:`from_array` from nine rows of floats (the tracker's state; trusted).
+
+        ``array``, when given, is a fresh ``(9, 3)`` copy of ``rows`` the avatar may keep.
+        """
+        dims = dims or _DEFAULT_DIMENSIONS
+        kp = np.array(rows, dtype=np.float64) if array is None else array
         kp.setflags(write=False)
         # Written in plain floats: nine keypoints, where numpy's per-call overhead would
         # dominate (the construction is the same as with arrays).
-        rows: list[list[float]] = kp.tolist()
         a_rows = [rows[i] for i in _A_LIST]
         b_rows = [rows[i] for i in _B_LIST]
         # Hands: palm centre beyond the wrist, along elbow -> wrist.
@@ -303,8 +319,7 @@ class HumanAvatar:
         shapes = Capsules(np.array(a_rows), np.array(b_rows), radius, PARTS)
 
         velocity_a = velocity_b = None
-        if velocities is not None:
-            vrows: list[list[float]] = np.asarray(velocities, dtype=np.float64).tolist()
+        if vrows is not None:
             t0, t1, t2, t3 = (vrows[i] for i in _TORSO_LIST)
             torso_v = [(t0[c] + t1[c] + t2[c] + t3[c]) / 4.0 for c in range(3)]
             va_rows = [vrows[i] for i in _A_LIST]

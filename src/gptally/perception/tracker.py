@@ -228,14 +228,17 @@ class HumanTracker:
 
     def __init__(self, config: TrackerConfig | None = None) -> None:
         self.config = config or TrackerConfig()
-        self._expected = self.config.expected_array()
+        self._expected: list[list[float]] = self.config.expected_array().tolist()
         self._clear()
 
     def _clear(self) -> None:
-        self._position = np.full((_N, 3), np.nan)
-        self._velocity = np.zeros((_N, 3))
-        self._velocity_known = np.zeros(_N, dtype=bool)
-        self._last_good = np.full(_N, np.nan)
+        # per keypoint, in KEYPOINTS order, as plain floats (nine rows: numpy's per-call
+        # overhead would dominate)
+        nan = math.nan
+        self._position: list[list[float]] = [[nan, nan, nan] for _ in range(_N)]
+        self._velocity: list[list[float]] = [[0.0, 0.0, 0.0] for _ in range(_N)]
+        self._velocity_known: list[bool] = [False] * _N
+        self._last_good: list[float] = [nan] * _N
         self._last_time = -math.inf
         never = dict.fromkeys(KEYPOINTS, KeypointStatus.NEVER_SEEN)
         self._state = HumanState(
@@ -257,9 +260,7 @@ class HumanTracker:
         """Forget everything (e.g. when a different user sits down)."""
         self._clear()
 
-    def update(
-        self, frame: Mapping[str, ArrayLike | None], timestamp: float
-    ) -> HumanState:
+    def update(self, frame: Mapping[str, ArrayLike | None], timestamp: float) -> HumanState:
         """Feed one keypoint frame and return the new snapshot.
 
         Args:
@@ -281,75 +282,71 @@ class HumanTracker:
         if unknown:
             raise InvalidInputError("frame", sorted(unknown), f"unknown keypoints; use {KEYPOINTS}")
         cfg = self.config
-        # Stack the frame (NaN rows for missing keypoints), then gate all nine at once.
-        values = np.full((_N, 3), np.nan)
-        present = np.zeros(_N, dtype=bool)
+        radius2 = cfg.region_radius**2
+        max_speed, margin = cfg.max_speed, cfg.jump_margin
+        alpha = cfg.velocity_smoothing
+        beta = 1.0 - alpha
+        positions, velocities = self._position, self._velocity
+        known, last_good = self._velocity_known, self._last_good
+        statuses: dict[str, KeypointStatus] = {}
+        all_accepted = True
+        # the frame is read in full first (a malformed value raises before any change)
+        values = [_point(name, frame.get(name)) for name in KEYPOINTS]
         for row, name in enumerate(KEYPOINTS):
-            raw = frame.get(name)
-            if raw is None:
+            value = values[row]
+            seen = not math.isnan(last_good[row])
+            if value is None:
+                statuses[name] = KeypointStatus.MISSING if seen else KeypointStatus.NEVER_SEEN
+                all_accepted = False
                 continue
-            try:
-                value = np.asarray(raw, dtype=np.float64)
-            except (TypeError, ValueError) as error:
-                raise InvalidInputError(name, raw, "expected a point (x, y, z)") from error
-            if value.shape != (3,):
-                raise InvalidInputError(name, raw, "expected a point (x, y, z)")
-            values[row] = value
-            present[row] = True
-        finite = np.isfinite(values).all(axis=1)
-        offset = values - self._expected
-        with np.errstate(invalid="ignore"):
-            in_region = finite & (np.einsum("ij,ij->i", offset, offset) <= cfg.region_radius**2)
-        seen = ~np.isnan(self._last_good)
-        dt = t - np.where(seen, self._last_good, t - 1.0)  # 1.0 where never seen (unused)
-        step = np.where(in_region[:, None], values - np.where(seen[:, None], self._position, 0.0),
-                        0.0)
-        allowed = cfg.max_speed * dt + cfg.jump_margin
-        jump = in_region & seen & (np.einsum("ij,ij->i", step, step) > allowed * allowed)
-        accept = in_region & ~jump
-
-        # velocities of accepted keypoints that had a previous good value
-        update_velocity = accept & seen
-        if update_velocity.any():
-            raw_velocity = step / dt[:, None]
-            alpha = cfg.velocity_smoothing
-            smoothed = np.where(
-                self._velocity_known[:, None],
-                alpha * raw_velocity + (1.0 - alpha) * self._velocity,
-                raw_velocity,
-            )
-            self._velocity = np.where(update_velocity[:, None], smoothed, self._velocity)
-            self._velocity_known = self._velocity_known | update_velocity
-        self._position = np.where(accept[:, None], values, self._position)
-        self._last_good = np.where(accept, t, self._last_good)
+            x, y, z = value
+            if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+                statuses[name] = KeypointStatus.NOT_FINITE if seen else KeypointStatus.NEVER_SEEN
+                all_accepted = False
+                continue
+            ex, ey, ez = self._expected[row]
+            ox, oy, oz = x - ex, y - ey, z - ez
+            if not ox * ox + oy * oy + oz * oz <= radius2:
+                statuses[name] = KeypointStatus.OUT_OF_REGION if seen else KeypointStatus.NEVER_SEEN
+                all_accepted = False
+                continue
+            if seen:
+                px, py, pz = positions[row]
+                sx, sy, sz = x - px, y - py, z - pz
+                dt = t - last_good[row]
+                allowed = max_speed * dt + margin
+                if sx * sx + sy * sy + sz * sz > allowed * allowed:
+                    statuses[name] = KeypointStatus.JUMP
+                    all_accepted = False
+                    continue
+                # velocity: finite difference, exponentially smoothed once known
+                rx, ry, rz = sx / dt, sy / dt, sz / dt
+                if known[row]:
+                    vx, vy, vz = velocities[row]
+                    velocities[row] = [
+                        alpha * rx + beta * vx,
+                        alpha * ry + beta * vy,
+                        alpha * rz + beta * vz,
+                    ]
+                else:
+                    velocities[row] = [rx, ry, rz]
+                    known[row] = True
+            positions[row] = [x, y, z]
+            last_good[row] = t
+            statuses[name] = KeypointStatus.OK
         self._last_time = t
 
-        statuses: dict[str, KeypointStatus] = {}
-        for row, name in enumerate(KEYPOINTS):
-            if accept[row]:
-                statuses[name] = KeypointStatus.OK
-            elif not seen[row]:
-                statuses[name] = KeypointStatus.NEVER_SEEN
-            elif not present[row]:
-                statuses[name] = KeypointStatus.MISSING
-            elif not finite[row]:
-                statuses[name] = KeypointStatus.NOT_FINITE
-            elif not in_region[row]:
-                statuses[name] = KeypointStatus.OUT_OF_REGION
-            else:
-                statuses[name] = KeypointStatus.JUMP
-
         avatar = None
-        if not np.isnan(self._last_good).any():
-            velocities = self._velocity if self._velocity_known.all() else None
-            avatar = HumanAvatar.from_array(
-                self._position, velocities, dimensions=cfg.dimensions
+        oldest = min(last_good)  # NaN-free only when every keypoint was seen
+        if not any(math.isnan(v) for v in last_good):
+            avatar = HumanAvatar._from_rows(
+                positions, velocities if all(known) else None, dims=cfg.dimensions
             )
         if avatar is None:
             status = HumanStatus.NO_HUMAN
-        elif t - float(self._last_good.min()) > cfg.max_age:
+        elif t - oldest > cfg.max_age:
             status = HumanStatus.STALE
-        elif accept.all():
+        elif all_accepted:
             status = HumanStatus.TRACKED
         else:
             status = HumanStatus.DEGRADED
@@ -358,7 +355,7 @@ class HumanTracker:
             status=status,
             avatar=avatar,
             keypoint_status=statuses,
-            last_good=dict(zip(KEYPOINTS, self._last_good.tolist(), strict=True)),
+            last_good=dict(zip(KEYPOINTS, last_good, strict=True)),
             evaluated_at=t,
             max_age=cfg.max_age,
         )
@@ -366,6 +363,32 @@ class HumanTracker:
         return state
 
 
+def _point(name: str, raw: ArrayLike | None) -> tuple[float, float, float] | None:
+    """One keypoint of a frame as floats (None when absent); NaN/inf are kept (flagged).
+
+    Raises:
+        InvalidInputError: a value that is not a point ``(x, y, z)``.
+    """
+    if raw is None:
+        return None
+    items: object = raw
+    if (
+        type(items) is tuple
+        and len(items) == 3
+        and type(items[0]) is float
+        and type(items[1]) is float
+        and type(items[2]) is float
+    ):
+        return (items[0], items[1], items[2])  # a frame of float tuples (the common case)
+    try:
+        value = np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise InvalidInputError(name, raw, "expected a point (x, y, z)") from error
+    if value.shape != (3,):
+        raise InvalidInputError(name, raw, "expected a point (x, y, z)")
+    x, y, z = value.tolist()
+    return (x, y, z)
+
+
 def _positive(value: object) -> bool:
     return isinstance(value, (int, float)) and math.isfinite(value) and value > 0
-

@@ -436,6 +436,25 @@ class UR5e:
             jac[:, joint + 1 :] = 0.0
         return jac
 
+    def _point_velocity(
+        self,
+        q: ArrayLike,
+        link: int,
+        point: Sequence[float],
+        dq: NDArray[np.float64],
+    ) -> tuple[float, float, float]:
+        """``point_jacobian(q, link, point) @ dq`` without forming the Jacobian: the twist
+        ``[v; w] = J dq`` of the joints that move the link, taken to the point, ``v + w x
+        p`` [m/s] (internal: ``link`` a valid capsule index, ``point`` three finite floats,
+        ``dq`` six finite joint velocities)."""
+        self._update(q)
+        n = self.link_joints[link] + 1
+        jac = self._data.J
+        twist = jac[:, :n].dot(dq[:n]) if n < 6 else jac.dot(dq)
+        vx, vy, vz, wx, wy, wz = twist.tolist()
+        px, py, pz = point
+        return (vx + wy * pz - wz * py, vy + wz * px - wx * pz, vz + wx * py - wy * px)
+
     def point_jacobians(
         self, q: ArrayLike, link_indices: Sequence[int] | NDArray[np.int_], points: ArrayLike
     ) -> NDArray[np.float64]:

@@ -424,8 +424,7 @@ class GPTally:
                 dq = js.dq * (1.0 / self.last_scale)
             else:
                 dq = self._joint_velocity(q, np.array(v_nom))
-            jac = model.point_jacobian(q, pair.robot_capsule, pair.robot_point)
-            v_r = _point(jac @ dq)
+            v_r = model._point_velocity(q, pair.robot_capsule, pair.robot_point.tolist(), dq)
         v_h = pair.human_velocity
         # plain floats for the scalar paths of safety_index and the governor
         vh: Sequence[float] = _ZERO3 if v_h is None else v_h.tolist()
