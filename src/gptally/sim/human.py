@@ -122,6 +122,9 @@ class ScriptedHuman:
         self._plan_rng = np.random.default_rng([seed, 1])
         self._noise_rng = np.random.default_rng([seed, 2])
         self._base = {k: np.asarray(v, dtype=np.float64) for k, v in USER_POSE.items()}
+        self._base_points: dict[str, tuple[float, float, float]] = {
+            k: (float(v[0]), float(v[1]), float(v[2])) for k, v in self._base.items()
+        }
         self._hands = {
             "left": _Hand(self._base["left_wrist"]),
             "right": _Hand(self._base["right_wrist"]),
@@ -219,33 +222,44 @@ class ScriptedHuman:
         A wrist beyond the arm's reach pulls its shoulder (and the head) forward: the user
         leans toward a far cube instead of stretching the arm.
         """
-        points = dict(self._base)
+        return {name: np.array(point) for name, point in self._true_points().items()}
+
+    def _true_points(self) -> dict[str, tuple[float, float, float]]:
+        """:meth:`true_keypoints` as float triples (plain floats: nine points per frame)."""
+        base = self._base_points
+        points = dict(base)
         reach = 0.97 * (UPPER_ARM + FOREARM)
-        lean = np.zeros(3)
-        for side in ("left", "right"):
-            wrist = self._hands[side].position
-            shoulder = self._base[f"{side}_shoulder"]
-            delta = wrist - shoulder
-            length = float(np.linalg.norm(delta))
+        lean = (0.0, 0.0, 0.0)
+        lean2 = 0.0
+        for side, sign in (("left", -1.0), ("right", 1.0)):
+            wx, wy, wz = self._hands[side].position.tolist()
+            shoulder = base[f"{side}_shoulder"]
+            sx, sy, sz = shoulder
+            dx, dy, dz = wx - sx, wy - sy, wz - sz
+            length = math.sqrt(dx * dx + dy * dy + dz * dz)
             if length > reach:
-                shift = delta * ((length - reach) / length)
-                shoulder = shoulder + shift
-                if float(np.linalg.norm(shift)) > float(np.linalg.norm(lean)):
-                    lean = shift
+                k = (length - reach) / length
+                shift = (dx * k, dy * k, dz * k)
+                shoulder = (sx + shift[0], sy + shift[1], sz + shift[2])
+                shift2 = shift[0] * shift[0] + shift[1] * shift[1] + shift[2] * shift[2]
+                if shift2 > lean2:
+                    lean, lean2 = shift, shift2
             points[f"{side}_shoulder"] = shoulder
-            points[f"{side}_wrist"] = wrist
-            points[f"{side}_elbow"] = _elbow(shoulder, wrist, -1.0 if side == "left" else 1.0)
-        points["nose"] = self._base["nose"] + 0.8 * lean
+            points[f"{side}_wrist"] = (wx, wy, wz)
+            points[f"{side}_elbow"] = _elbow_point(shoulder, (wx, wy, wz), sign)
+        nx, ny, nz = base["nose"]
+        points["nose"] = (nx + 0.8 * lean[0], ny + 0.8 * lean[1], nz + 0.8 * lean[2])
         return points
 
     def keypoints(self) -> dict[str, tuple[float, float, float]]:
         """One camera frame: the nine keypoints with seeded measurement noise [m]."""
-        points = self.true_keypoints()
-        noise = self._noise_rng.normal(0.0, self.noise, (len(self._names), 3))
+        points = self._true_points()
+        noise = self._noise_rng.normal(0.0, self.noise, (len(self._names), 3)).tolist()
         out: dict[str, tuple[float, float, float]] = {}
         for row, name in enumerate(self._names):
-            x, y, z = (points[name] + noise[row]).tolist()
-            out[name] = (x, y, z)
+            x, y, z = points[name]
+            ex, ey, ez = noise[row]
+            out[name] = (x + ex, y + ey, z + ez)
         return out
 
     def hand_position(self, side: str = "right") -> FloatArray:
@@ -254,16 +268,25 @@ class ScriptedHuman:
         return position
 
 
-def _elbow(shoulder: FloatArray, wrist: FloatArray, side: float) -> FloatArray:
-    """Elbow of a two-link arm shoulder -> wrist, bent down and outward."""
-    delta = wrist - shoulder
-    d = float(np.linalg.norm(delta))
-    d = min(max(d, 1e-3), UPPER_ARM + FOREARM - 1e-3)
-    u = delta / max(float(np.linalg.norm(delta)), 1e-9)
+def _elbow_point(
+    shoulder: tuple[float, float, float], wrist: tuple[float, float, float], side: float
+) -> tuple[float, float, float]:
+    """Elbow of a two-link arm shoulder -> wrist, bent down and outward (``side``: -1
+    left, +1 right)."""
+    sx, sy, sz = shoulder
+    dx, dy, dz = wrist[0] - sx, wrist[1] - sy, wrist[2] - sz
+    norm = math.sqrt(dx * dx + dy * dy + dz * dz)
+    d = min(max(norm, 1e-3), UPPER_ARM + FOREARM - 1e-3)
+    inv = 1.0 / max(norm, 1e-9)
+    ux, uy, uz = dx * inv, dy * inv, dz * inv
     a = (UPPER_ARM**2 - FOREARM**2 + d * d) / (2.0 * d)
     h = math.sqrt(max(UPPER_ARM**2 - a * a, 0.0))
-    hint = np.array([0.0, 0.4 * side, -1.0])
-    perp = hint - float(hint @ u) * u
-    norm = float(np.linalg.norm(perp))
-    perp = perp / norm if norm > 1e-9 else np.array([0.0, 0.0, -1.0])
-    return np.asarray(shoulder + a * u + h * perp, dtype=np.float64)
+    hy = 0.4 * side
+    c = hy * uy - uz  # hint . u with hint = (0, 0.4 side, -1)
+    px, py, pz = -c * ux, hy - c * uy, -1.0 - c * uz
+    pnorm = math.sqrt(px * px + py * py + pz * pz)
+    if pnorm > 1e-9:
+        px, py, pz = px / pnorm, py / pnorm, pz / pnorm
+    else:
+        px, py, pz = 0.0, 0.0, -1.0
+    return (sx + a * ux + h * px, sy + a * uy + h * py, sz + a * uz + h * pz)
