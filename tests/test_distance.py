@@ -253,6 +253,38 @@ def test_coal_engine_agrees_with_numpy(ur5e) -> None:  # type: ignore[no-untyped
         engine.set_avatar(nan_parts)
 
 
+def test_coal_engine_on_the_arms_shared_kinematics_pass() -> None:
+    """closest(q) without qd places the capsules from the arm's cached kinematics pass:
+    it must give the numpy answer whatever else moved the arm's cache in between (other
+    configurations, the same array changed in place, equal values in a new array)."""
+    from gptally.perception import CoalDistance
+
+    arm = robot.UR5e()
+    engine = CoalDistance(arm)
+    assert engine._shared_kinematics is not None  # the fast path is the one under test
+    rng = np.random.default_rng(11)
+    avatar = HumanAvatar.from_keypoints(moved_pose(np.array([-0.3, 0.0, 0.0])))
+    engine.set_avatar(avatar)
+    q = rng.uniform(-math.pi, math.pi, 6)
+    for k in range(30):
+        if k % 3 == 0:
+            q[:] = rng.uniform(-math.pi, math.pi, 6)  # same array, new values
+        elif k % 3 == 1:
+            arm.tcp_position(rng.uniform(-math.pi, math.pi, 6))  # cache at another q
+            q = q.copy()
+        else:
+            arm.tcp_position(q)  # cache at this q already
+        fast = engine.closest(q)
+        slow = closest_distance(arm, q, avatar)
+        assert fast.signed_distance == pytest.approx(slow.signed_distance, abs=1e-9)
+        if fast.signed_distance > 1e-6:
+            assert (fast.robot_capsule, fast.human_part) == (slow.robot_capsule, slow.human_part)
+            np.testing.assert_allclose(fast.robot_point, slow.robot_point, atol=1e-7)
+    for bad in (np.full(6, np.nan), np.zeros(5), [0.0, math.inf, 0, 0, 0, 0]):
+        with pytest.raises(InvalidInputError, match="q"):
+            engine.closest(bad)
+
+
 @pytest.mark.parametrize("offset", [0.2, 0.1, 0.08, 0.05, 0.02])
 def test_coal_and_numpy_agree_when_overlapping(ur5e, offset) -> None:  # type: ignore[no-untyped-def]
     """The barrier's direction comes from the normal: it must point from the robot to the

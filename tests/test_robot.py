@@ -153,6 +153,38 @@ def test_projected_rows_equal_direction_times_point_jacobian(
 
 
 @FAST
+@given(
+    configurations,
+    st.integers(0, len(LINK_NAMES) - 1),
+    arrays(np.float64, 3, elements=st.floats(-1.0, 1.0)),
+    arrays(np.float64, 6, elements=st.floats(-3.0, 3.0)),
+)
+def test_point_velocity_equals_point_jacobian_times_dq(
+    q: np.ndarray, link: int, point: np.ndarray, dq: np.ndarray
+) -> None:
+    """The orchestrator's witness-point velocity, computed without forming the Jacobian."""
+    expected = ROBOT.point_jacobian(q, link, point) @ dq
+    got = ROBOT._point_velocity(q, link, point.tolist(), dq)
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+
+
+def test_cached_kinematics_follow_in_place_changes_and_still_validate() -> None:
+    """The cache skips re-validating only the configuration it was computed at."""
+    arm = UR5e()
+    q = np.array(arm.home)
+    first = arm.tcp_position(q)
+    q[0] += 0.5  # same array object, new values
+    moved = arm.tcp_position(q)
+    assert not np.allclose(first, moved)
+    np.testing.assert_allclose(moved, UR5e().tcp_position(q.copy()), atol=1e-15)
+    with pytest.raises(InvalidInputError):
+        arm.tcp_position(np.full(6, np.nan))
+    with pytest.raises(InvalidInputError):
+        arm.tcp_position(q.astype(np.float32)[:5])
+    np.testing.assert_allclose(arm.tcp_position(q.astype(np.float32)), moved, atol=1e-6)
+
+
+@FAST
 @given(configurations, configurations)
 def test_capsules_are_rigidly_attached_to_their_links(q1: np.ndarray, q2: np.ndarray) -> None:
     first, second = ROBOT.capsules(q1), ROBOT.capsules(q2)

@@ -109,6 +109,27 @@ def test_joint_commands_respect_speed_and_position_limits(
         MODEL.check_joint_state(state.q, state.dq)
 
 
+@settings(max_examples=15, deadline=None)
+@given(
+    st.tuples(*(st.floats(-0.5, 0.5),) * 3),
+    st.floats(0.0, 1.0),
+    arrays(np.float64, 6, elements=st.floats(-0.02, 0.02)),
+)
+def test_cartesian_commands_near_the_limits_stay_inside(
+    v: tuple[float, float, float], scale: float, jitter: np.ndarray
+) -> None:
+    """The step skips the position clamp only when every joint is a full-speed step
+    inside its range: starting on the limits, no joint ever leaves it."""
+    start = np.clip(np.array([6.28, -1.7, 3.14, -1.77, -1.57, -6.28]) + jitter,
+                    MODEL.lower, MODEL.upper)
+    arm = SimulatedArm(MODEL, q0=start)
+    for _ in range(40):
+        arm.command_cartesian_velocity(v, scale)
+        state = arm.step()
+        assert np.all(state.q >= MODEL.lower) and np.all(state.q <= MODEL.upper)
+        assert np.all(np.abs(state.dq) <= VMAX * (1 + 1e-12))
+
+
 def test_joint_command_keeps_its_direction_when_too_fast() -> None:
     arm = SimulatedArm(MODEL)
     command = np.array([10.0, 5.0, 0.0, 0.0, 0.0, -2.5])
@@ -212,6 +233,8 @@ def test_bad_speed_scale_raises(scale: float) -> None:
         arm.set_speed_scale(scale)
     with pytest.raises(InvalidInputError):
         arm.command_cartesian_velocity(np.zeros(3), scale)
+    with pytest.raises(InvalidInputError):
+        arm.command_cartesian_velocity((0.0, 0.0, 0.0), scale)  # the float fast path
     assert arm.mode == "idle"
 
 
@@ -224,6 +247,10 @@ def test_bad_commands_raise(bad: float) -> None:
         arm.command_joint_velocity([0, 0, bad, 0, 0, 0])
     with pytest.raises(InvalidInputError):
         arm.command_cartesian_velocity([bad, 0, 0])
+    with pytest.raises(InvalidInputError):
+        arm.command_cartesian_velocity((0.0, bad, 0.0))  # the float fast path
+    with pytest.raises(InvalidInputError):
+        arm.command_cartesian_velocity((0.0, 0.0))
     with pytest.raises(InvalidInputError):
         arm.move_to([0.4, 0.0, 0.2], speed=bad)
     with pytest.raises(InvalidInputError):
