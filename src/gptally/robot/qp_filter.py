@@ -625,6 +625,12 @@ class SafetyFilter:
             exact = self._exact(ref, rows, bounds, low_arr, high_arr)
             if exact is not None:
                 x, rates, result_status = exact[0], exact[1], "exact"
+        elif x is not None and status != "solved" and count:
+            # OSQP stopped short (iteration cap, or inaccurate): its iterate may meet the
+            # barriers and still be far from the optimum; the exact solve gives the optimum
+            exact = self._exact(ref, rows, bounds, low_arr, high_arr)
+            if exact is not None:
+                x, rates, result_status = exact[0], exact[1], "exact"
         if x is None:
             if status == "infeasible" and count:
                 closest = min(range(count), key=distances.__getitem__)
