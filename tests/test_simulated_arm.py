@@ -130,6 +130,28 @@ def test_cartesian_commands_near_the_limits_stay_inside(
         assert np.all(np.abs(state.dq) <= VMAX * (1 + 1e-12))
 
 
+def test_joint_states_are_read_only_snapshots() -> None:
+    """One record per step is shared by step() and joint_state(): it must be immutable
+    and stay what it was when the arm moves on."""
+    arm = SimulatedArm(MODEL)
+    arm.command_joint_velocity(np.full(6, 0.5))
+    stepped = arm.step()
+    state = arm.joint_state()
+    np.testing.assert_array_equal(state.q, stepped.q)
+    for array in (state.q, state.dq, stepped.q):
+        with pytest.raises(ValueError):
+            array[0] = 1.0
+    q_before = state.q.copy()
+    arm.step()
+    np.testing.assert_array_equal(state.q, q_before)
+    assert not np.array_equal(arm.joint_state().q, q_before)
+    arm.stop()
+    assert np.all(arm.joint_state().dq == 0.0)
+    arm.reset(MODEL.home, time=2.0)
+    assert arm.joint_state().stamp == 2.0
+    np.testing.assert_array_equal(arm.joint_state().q, MODEL.home)
+
+
 def test_joint_command_keeps_its_direction_when_too_fast() -> None:
     arm = SimulatedArm(MODEL)
     command = np.array([10.0, 5.0, 0.0, 0.0, 0.0, -2.5])

@@ -56,6 +56,13 @@ except ImportError:  # pragma: no cover - eigenpy missing
         return np.asarray(np.linalg.solve(matrix, rhs), dtype=np.float64)
 
 
+def _frozen(array: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A read-only copy of ``array``."""
+    out: NDArray[np.float64] = array.copy()
+    out.setflags(write=False)
+    return out
+
+
 def _unit_scale(value: float) -> float:
     scale = finite_scalar("speed_scale", value)
     if not 0.0 <= scale <= 1.0:
@@ -124,6 +131,9 @@ class SimulatedArm:
         self._inside = False
         self._q = np.zeros(6)
         self._dq = np.zeros(6)
+        # the joint state of the current step, shared by step() and joint_state() (its
+        # arrays are read-only copies); None when it must be rebuilt
+        self._state: JointState | None = None
         self._tcp_velocity = np.zeros(3)
         self._time = 0.0
         self._mode: _Mode = "idle"
@@ -162,6 +172,7 @@ class SimulatedArm:
         self._dq = np.zeros(6)
         self._tcp_velocity = np.zeros(3)
         self._time = finite_scalar("time", time)
+        self._state = None
         self._mode = "idle"
 
     @property
@@ -197,8 +208,16 @@ class SimulatedArm:
         return self.distance_to_target <= self.tolerance
 
     def joint_state(self) -> JointState:
-        """Joint positions [rad], the velocity applied over the last step [rad/s], time [s]."""
-        return JointState(q=self._q.copy(), dq=self._dq.copy(), stamp=self._time)
+        """Joint positions [rad], the velocity applied over the last step [rad/s], time [s].
+
+        The arrays are read-only copies (one record per step, shared by every caller).
+        """
+        state = self._state
+        if state is None:
+            state = self._state = JointState(
+                q=_frozen(self._q), dq=_frozen(self._dq), stamp=self._time
+            )
+        return state
 
     def end_effector_state(self) -> EndEffectorState:
         """TCP pose, and the TCP velocity of the last step, in the base frame.
@@ -280,6 +299,7 @@ class SimulatedArm:
         self._mode = "idle"
         self._dq = np.zeros(6)
         self._tcp_velocity = np.zeros(3)
+        self._state = None
 
     def _enter_cartesian(self) -> None:
         if self._mode not in ("cartesian", "target"):
@@ -301,7 +321,8 @@ class SimulatedArm:
         self._q = q
         self._dq = dq
         self._time += period
-        return JointState(q=q.copy(), dq=dq.copy(), stamp=self._time)
+        state = self._state = JointState(q=_frozen(q), dq=_frozen(dq), stamp=self._time)
+        return state
 
     def _velocity_command(self, dt: float) -> NDArray[np.float64]:
         # Written for speed (one call per simulated cycle): scalar math where numpy's
