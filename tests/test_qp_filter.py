@@ -513,7 +513,7 @@ def test_changing_pair_sets_between_cycles_give_fresh_answers() -> None:
         assert np.linalg.norm(result.dq - ref) <= np.linalg.norm(fresh.dq - ref) + 1e-4
         statuses.add(result.status)
     # closed-form and OSQP cycles interleave (OSQP warm-starts from closed-form answers)
-    assert {"passthrough", "projected", "solved"} <= statuses
+    assert {"passthrough", "projected"} <= statuses and statuses & {"solved", "exact"}
 
 
 def test_the_solver_settings_make_runs_repeatable() -> None:
@@ -546,3 +546,31 @@ def test_a_barrier_the_joints_cannot_serve_is_infeasible_not_a_crash() -> None:
         assert not result.found and result.status == "infeasible", result
         np.testing.assert_array_equal(result.dq, np.zeros(6))
         assert LINK_NAMES[0] in result.reason
+
+
+def test_two_binding_barriers_in_closed_form_are_the_optimum() -> None:
+    """Hands below and beside the gripper, the reference drives into both: the answer is
+    the projection onto both barrier planes (status "projected"), equal to a 1e-10 OSQP
+    solve and to the OSQP path of the filter."""
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    into = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ np.array([0.3, 0.0, -0.4])
+    pairs = [
+        Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1),  # a hand 0.1 m below
+        Barrier(6, tcp, np.array([-1.0, 0.0, 0.0]), 0.08),  # a hand 0.08 m in front
+    ]
+    result = SafetyFilter(MODEL).filter(q, into, pairs)
+    assert result.status == "projected" and result.iterations == 0
+    assert result.active == ("barrier[0]:gripper", "barrier[1]:gripper")
+    _check_constraints(q, result, pairs, FILTER)
+    rows = np.array([p.normal @ MODEL.point_jacobian(q, 6, tcp) for p in pairs])
+    bounds = np.array([-FILTER.gamma * (p.distance - FILTER.d_min) for p in pairs])
+    reference = qpsolvers.solve_qp(
+        np.eye(6), -into, -rows, -(bounds + FILTER.margin), lb=-VMAX, ub=VMAX,
+        solver="osqp", eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=1000000,
+    )  # fmt: skip
+    np.testing.assert_allclose(result.dq, reference, atol=1e-7)
+    np.testing.assert_allclose(rows @ result.dq, bounds + FILTER.margin, atol=1e-12)
+    osqp = SafetyFilter(MODEL, closed_form=False).filter(q, into, pairs)
+    assert osqp.status == "solved"
+    np.testing.assert_allclose(osqp.dq, result.dq, atol=1e-5)

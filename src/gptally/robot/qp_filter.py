@@ -692,47 +692,69 @@ class SafetyFilter:
         box_low: list[float],
         box_high: list[float],
     ) -> tuple[NDArray[np.float64], list[float]] | None:
-        """The QP's optimum in closed form, when one of two projections is feasible.
+        """The QP's optimum in closed form, when the joint box or one or two barriers bind.
 
-        The feasible set P (joint box and every barrier, with the barrier rates asked
-        ``margin`` above their bounds as on the OSQP path) lies inside the joint box and
-        inside each barrier's half-space. So the projection of ``dq_ref`` onto any one of
-        these supersets, if it lies in P, is the minimiser over P: the exact optimum.
-        Tried: the clip to the box (when ``dq_ref`` leaves the box), else the projection
-        onto the half-space farthest from ``dq_ref`` (the only candidate when a single
-        barrier binds). Returns the answer and its barrier rates if it is in the box,
-        meets every barrier bound (and the margin, to 1e-9), else None.
+        The feasible set P is the joint box and every barrier, with the barrier rates
+        asked ``margin`` above their bounds as on the OSQP path. Tried in turn:
+
+        * ``dq_ref`` leaves the box: its clip to the box. P lies inside the box, so the
+          clip, if it lies in P, minimises the distance over P.
+        * else the projection onto the barrier half-space farthest from ``dq_ref``
+          (P lies inside it: same argument; the only candidate when one barrier binds);
+        * failing that, the projection onto the two planes of that barrier and of the one
+          its projection violates most, ``x = dq_ref + l_i r_i + l_j r_j``: with
+          ``l >= 0`` and x in P, the KKT conditions hold (the box not binding), so x is
+          the optimum.
+
+        Returns the answer and its barrier rates if it is in the box, meets every
+        barrier bound and the margin (to 1e-9), else None (OSQP then solves).
         """
         margin = self.margin
+        floor = max(0.0, margin - 1e-9)  # every bound met, the margin to rounding
+        sub = operator.sub
         if rates_ref is None:  # the reference leaves the box: its clip
             x = np.array(
                 [min(max(r, lo), hi) for r, lo, hi in zip(ref_list, box_low, box_high, strict=True)]
             )
-        else:  # inside the box: the half-space farthest from the reference
-            norms = np.einsum("ij,ij->i", rows, rows).tolist()
-            best, farthest = -1, 0.0
-            for i, (rate, bound, norm) in enumerate(zip(rates_ref, bounds, norms, strict=True)):
-                gap = bound + margin - rate
-                # the largest distance gap / |row| (rows the joints cannot move are skipped)
-                if gap > 0.0 and norm > 0.0 and gap * gap > farthest * norm:
-                    best, farthest = i, gap * gap / norm
-            if best < 0:
+            if not len(bounds):
+                return x, []
+            rates: list[float] = (rows @ x).tolist()
+            if not min(map(sub, rates, bounds)) >= floor:
                 return None
-            x = ref + ((bounds[best] + margin - rates_ref[best]) / norms[best]) * rows[best]
+            return x, rates
+        gram: list[list[float]] = (rows @ rows.T).tolist()
+        gaps = [b + margin - r for r, b in zip(rates_ref, bounds, strict=True)]
+        first = _farthest(gaps, gram)
+        if first < 0:
+            return None
+        x = ref + (gaps[first] / gram[first][first]) * rows[first]
+        for attempt in range(2):
             x_list = x.tolist()
             if not math.isfinite(sum(x_list)):
                 return None
-            sub = operator.sub
             if not (min(map(sub, x_list, box_low)) >= 0.0 <= min(map(sub, box_high, x_list))):
+                return None  # the box binds too: OSQP
+            rates = (rows @ x).tolist()
+            # x is finite: no NaN can hide in the minimum
+            if min(map(sub, rates, bounds)) >= floor:
+                return x, rates
+            if attempt:
                 return None
-        if not len(bounds):
-            return x, []
-        rates: list[float] = (rows @ x).tolist()
-        # x is finite: no NaN can hide in the minimum. Every bound met, and the margin to
-        # rounding (1e-9), i.e. x lies in the feasible set of the problem OSQP is given.
-        if not min(map(operator.sub, rates, bounds)) >= max(0.0, margin - 1e-9):
-            return None
-        return x, rates
+            # the barrier the single projection violates most, with the first one
+            second = _farthest([b + margin - r for r, b in zip(rates, bounds, strict=True)], gram)
+            if second < 0 or second == first:
+                return None
+            a, b, c = gram[first][first], gram[first][second], gram[second][second]
+            det = a * c - b * b
+            if not det > 1e-12 * a * c:  # (nearly) parallel rows
+                return None
+            g_first, g_second = gaps[first], gaps[second]
+            l_first = (c * g_first - b * g_second) / det
+            l_second = (a * g_second - b * g_first) / det
+            if not (l_first >= 0.0 and l_second >= 0.0):
+                return None
+            x = ref + l_first * rows[first] + l_second * rows[second]
+        return None
 
     def _exact(
         self,
@@ -944,6 +966,19 @@ def _least_distance(
         return None
     x: NDArray[np.float64] = ref - r[:n] / r[n]
     return x
+
+
+def _farthest(gaps: Sequence[float], gram: Sequence[Sequence[float]]) -> int:
+    """Index of the violated half-space farthest away (largest ``gap / |row|``), or -1.
+
+    ``gaps[i] > 0`` when constraint i is violated; ``gram[i][i] = |row_i|^2``; rows the
+    joints cannot move (zero) are skipped."""
+    best, farthest = -1, 0.0
+    for i, gap in enumerate(gaps):
+        norm = gram[i][i]
+        if gap > 0.0 and norm > 0.0 and gap * gap > farthest * norm:
+            best, farthest = i, gap * gap / norm
+    return best
 
 
 def _largest_safe_scale(rates: Sequence[float], bounds: Sequence[float]) -> float | None:
