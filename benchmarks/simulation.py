@@ -4,7 +4,8 @@ Measures (issue 6, "Speed"):
 
 1. one 60 s simulated run at 500 Hz (Layout 1, GPT_f = 1.0): wall time (target <= 3 s), the
    fast loop's own time per cycle (``GPTally.step``; target about 100 us) and what else
-   the run costs (the simulated arm, perception at 30 Hz, the slow loop);
+   the run costs (the simulated arm, perception at the camera rate, 15 Hz by default,
+   the slow loop); ``simulate()`` itself is timed as well (``wall_per_60_s``);
 2. the default sweep, 9 runs on every core (target < 30 s);
 3. memory over a one-hour simulated soak (Layout 1 repeated, 1.8 million cycles): the
    resident set size sampled every simulated minute; flat means the growth after the
