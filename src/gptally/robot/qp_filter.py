@@ -21,10 +21,19 @@ Far from the person the barrier is loose; at ``d = d_min`` the arm may not come 
 below ``d_min`` it must move away. A joint already outside its range is never pushed
 further out (its bound towards the limit is 0), nor forced back in one step.
 
+Most cycles that need a solve have only one or two binding constraints. Those answers
+are computed in closed form first (status ``"projected"``): the reference clipped to the
+joint box, or projected onto the one barrier half-space farthest from it, or onto the
+planes of two barriers with non-negative multipliers. Such an answer is used only when it
+meets every constraint, and it is then the exact optimum (see
+:meth:`SafetyFilter._projection`); otherwise OSQP solves the QP.
+
 The default backend uses the ``osqp`` package directly: the problem is set up once with
 a fixed number of barrier rows (unused rows are relaxed to ``-inf <= 0 <= inf``), then
-each cycle only its vectors and matrix values are updated and the solver warm-starts
-from the previous solution. Any other installed `qpsolvers <https://qpsolvers.github.io>`_
+each cycle only its vectors and matrix values are updated (written into preallocated
+arrays in the fixed sparsity pattern) and the solver warm-starts from the previous
+answer, OSQP's or the closed form's. OSQP adapts its step size every 20 iterations (a
+fixed interval: runs are repeatable). Any other installed `qpsolvers <https://qpsolvers.github.io>`_
 backend can be selected by name (one cold ``qpsolvers.solve_problem`` call per cycle).
 
 Every answer is checked against the barriers before it is returned. In the rare cycles
