@@ -260,12 +260,12 @@ class SafetyFilter:
             (0: OSQP's own rule, which depends on the measured setup time and so varies
             from run to run). Every 20 iterations halves the median iteration count of
             warm-started solves along a trajectory here compared with OSQP's rule.
-        closed_form: before OSQP, try two projections of ``dq_ref`` that have a closed
-            form: onto the joint box (when only it binds) and onto the one barrier
-            farthest from ``dq_ref`` (when only it binds, the usual case along a
-            trajectory). Either is used only if it meets every constraint, which makes it
-            the exact optimum (status ``"projected"``); otherwise OSQP solves as usual,
-            warm-started from the last answer.
+        closed_form: before OSQP, try the projections of ``dq_ref`` that have a closed
+            form: onto the joint box (when only it binds), onto the one barrier farthest
+            from ``dq_ref`` or onto two barriers' planes (when only they bind, the usual
+            case along a trajectory). One is used only if it meets every constraint,
+            which makes it the exact optimum (status ``"projected"``); otherwise OSQP
+            solves as usual, warm-started from the last answer.
 
     Raises:
         InvalidInputError: a bad argument or an unknown solver name.
