@@ -569,7 +569,8 @@ def test_two_binding_barriers_in_closed_form_are_the_optimum() -> None:
         np.eye(6), -into, -rows, -(bounds + FILTER.margin), lb=-VMAX, ub=VMAX,
         solver="osqp", eps_abs=1e-10, eps_rel=1e-10, polishing=True, max_iter=1000000,
     )  # fmt: skip
-    np.testing.assert_allclose(result.dq, reference, atol=1e-7)
+    assert reference is not None
+    np.testing.assert_allclose(np.asarray(result.dq), np.asarray(reference), atol=1e-7)
     np.testing.assert_allclose(rows @ result.dq, bounds + FILTER.margin, atol=1e-12)
     osqp = SafetyFilter(MODEL, closed_form=False).filter(q, into, pairs)
     assert osqp.status == "solved"
