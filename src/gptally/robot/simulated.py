@@ -318,10 +318,13 @@ class SimulatedArm:
         if not self._inside:  # only rounding can reach the limits here
             np.minimum(q, self._upper, out=q)
             np.maximum(q, self._lower, out=q)
+        # both arrays are fresh and no longer changed: frozen, they are shared as they are
+        q.setflags(write=False)
+        dq.setflags(write=False)
         self._q = q
         self._dq = dq
         self._time += period
-        state = self._state = JointState(q=_frozen(q), dq=_frozen(dq), stamp=self._time)
+        state = self._state = JointState(q=q, dq=dq, stamp=self._time)
         return state
 
     def _velocity_command(self, dt: float) -> NDArray[np.float64]:
