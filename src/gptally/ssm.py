@@ -239,8 +239,7 @@ def ssm_scale(
     return v_max / robot_speed_toward
 
 
-@dataclass(frozen=True)
-class SeparationPair:
+class SeparationPair(NamedTuple):
     """One closest arm/person pair, as the floor needs it.
 
     Attributes:
