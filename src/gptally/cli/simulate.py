@@ -172,6 +172,10 @@ def run(args: argparse.Namespace) -> int:
     gpt_factor = None if args.gpt_factor is None else check_gpt_factor(args.gpt_factor)
     if not args.max_time > 0:
         raise InvalidInputError("--max-time", args.max_time, "must be > 0 [s]")
+    if args.plot:
+        from gptally.plots import require_matplotlib
+
+        require_matplotlib()  # say so before a minute of simulation, not after
     llm = llm_from_args(args)
     decider = args.decider or ("policy" if args.condition else "wait")
     if decider == "llm" and llm is None:
