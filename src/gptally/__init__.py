@@ -23,6 +23,11 @@ _LAZY = {
     "SafetyIndexParams": "gptally.safety_index",
     "estimate_gpt_factor": "gptally.language",
     "route": "gptally.language",
+    "GPTally": "gptally.system",
+    "simulate": "gptally.sim",
+    "UR5e": "gptally.robot",
+    "SimulatedArm": "gptally.robot",
+    "SpeedGovernor": "gptally.ssm",
 }
 
 __all__ = ["GptallyError", "__version__", *sorted(_LAZY)]
