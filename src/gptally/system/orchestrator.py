@@ -473,7 +473,7 @@ class GPTally:
             robot.command_joint_velocity(qdot, scale)
             ee_speed = math.sqrt(vx * vx + vy * vy + vz * vz) * scale
         elif self.qp_filter is not None and scale > 0.0:
-            ee_speed = self._command_filtered(now, q, np.array(v_nom), scale, pair)
+            ee_speed = self._command_filtered(now, q, np.array(v_nom), scale)
         else:
             robot.command_cartesian_velocity(v_nom, scale)
             ee_speed = math.sqrt(vx * vx + vy * vy + vz * vz) * scale
@@ -589,7 +589,6 @@ class GPTally:
         q: NDArray[np.float64],
         v_nom: NDArray[np.float64],
         scale: float,
-        pair: Any,
     ) -> float:
         """Command ``scale * v_nom`` through the QP filter; returns the TCP speed [m/s]."""
         assert self.qp_filter is not None
@@ -599,14 +598,9 @@ class GPTally:
         gram = jac @ jac.T
         gram[np.diag_indices(6)] += 1e-4
         dq_ref = jac.T @ np.linalg.solve(gram, twist)
-        barrier = Barrier(
-            pair.robot_capsule,
-            pair.robot_point,
-            -pair.normal,
-            pair.signed_distance,
-            pair.human_velocity,
-        )
-        result = self.qp_filter.filter(q, dq_ref, (barrier,))
+        # one barrier per arm link (issue 3: every arm/avatar pair), not only the closest
+        barriers = [Barrier.from_pair(p) for p in self._engine.all_pairs(q)]
+        result = self.qp_filter.filter(q, dq_ref, barriers)
         if not result.found:
             self.robot.stop()
             if self._qp_failed_since is None:
