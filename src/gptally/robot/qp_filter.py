@@ -727,33 +727,41 @@ class SafetyFilter:
             )
             if not len(bounds):
                 return x, []
-            rates: list[float] = (rows @ x).tolist()
+            rates: list[float] = rows.dot(x).tolist()
             if not min(map(sub, rates, bounds)) >= floor:
                 return None
             return x, rates
-        gram: list[list[float]] = (rows @ rows.T).tolist()
+        # Plain floats on the 6-vectors (small numpy calls cost about 1 us each); only
+        # the rates of a candidate are one matrix product, on the array that is returned.
+        mul = operator.mul
+        rows_list: list[list[float]] = rows.tolist()
         gaps = [b + margin - r for r, b in zip(rates_ref, bounds, strict=True)]
-        first = _farthest(gaps, gram)
+        first, first_norm = _farthest(gaps, rows_list)
         if first < 0:
             return None
-        x = ref + (gaps[first] / gram[first][first]) * rows[first]
+        scale = gaps[first] / first_norm
+        row_first = rows_list[first]
+        x_list = [r + scale * v for r, v in zip(ref_list, row_first, strict=True)]
         for attempt in range(2):
-            x_list = x.tolist()
             if not math.isfinite(sum(x_list)):
                 return None
             if not (min(map(sub, x_list, box_low)) >= 0.0 <= min(map(sub, box_high, x_list))):
                 return None  # the box binds too: OSQP
-            rates = (rows @ x).tolist()
+            x = np.array(x_list)
+            rates = rows.dot(x).tolist()
             # x is finite: no NaN can hide in the minimum
             if min(map(sub, rates, bounds)) >= floor:
                 return x, rates
             if attempt:
                 return None
             # the barrier the single projection violates most, with the first one
-            second = _farthest([b + margin - r for r, b in zip(rates, bounds, strict=True)], gram)
+            second, c = _farthest(
+                [b + margin - r for r, b in zip(rates, bounds, strict=True)], rows_list
+            )
             if second < 0 or second == first:
                 return None
-            a, b, c = gram[first][first], gram[first][second], gram[second][second]
+            row_second = rows_list[second]
+            a, b = first_norm, sum(map(mul, row_first, row_second))
             det = a * c - b * b
             if not det > 1e-12 * a * c:  # (nearly) parallel rows
                 return None
@@ -762,7 +770,10 @@ class SafetyFilter:
             l_second = (a * g_second - b * g_first) / det
             if not (l_first >= 0.0 and l_second >= 0.0):
                 return None
-            x = ref + l_first * rows[first] + l_second * rows[second]
+            x_list = [
+                r + l_first * u + l_second * v
+                for r, u, v in zip(ref_list, row_first, row_second, strict=True)
+            ]
         return None
 
     def _exact(
@@ -977,17 +988,21 @@ def _least_distance(
     return x
 
 
-def _farthest(gaps: Sequence[float], gram: Sequence[Sequence[float]]) -> int:
-    """Index of the violated half-space farthest away (largest ``gap / |row|``), or -1.
+def _farthest(gaps: Sequence[float], rows: Sequence[Sequence[float]]) -> tuple[int, float]:
+    """Index of the violated half-space farthest away (largest ``gap / |row|``) and
+    ``|row|^2``, or ``(-1, 0.0)``.
 
-    ``gaps[i] > 0`` when constraint i is violated; ``gram[i][i] = |row_i|^2``; rows the
-    joints cannot move (zero) are skipped."""
-    best, farthest = -1, 0.0
+    ``gaps[i] > 0`` when constraint i is violated (the norm is computed only for those);
+    rows the joints cannot move (zero) are skipped."""
+    best, farthest, best_norm = -1, 0.0, 0.0
+    mul = operator.mul
     for i, gap in enumerate(gaps):
-        norm = gram[i][i]
-        if gap > 0.0 and norm > 0.0 and gap * gap > farthest * norm:
-            best, farthest = i, gap * gap / norm
-    return best
+        if gap > 0.0:
+            row = rows[i]
+            norm = sum(map(mul, row, row))
+            if norm > 0.0 and gap * gap > farthest * norm:
+                best, farthest, best_norm = i, gap * gap / norm, norm
+    return best, best_norm
 
 
 def _largest_safe_scale(rates: Sequence[float], bounds: Sequence[float]) -> float | None:
