@@ -519,13 +519,15 @@ class SafetyFilter:
             count = self.max_barriers
         links: list[int] = []
         bounds: list[float] = []
-        distances: list[float] = []
         rates_ref: list[float] | None = None
         if count:
             wrenches: list[float] = []  # count x 6, flat
             gamma, d_min, n_links = self.gamma, self.d_min, len(self._link_names)
             generic = self._world_jacobian is None
-            self._points = []
+            points: list[tuple[float, float, float]] = []
+            self._points = points
+            add_link, add_bound = links.append, bounds.append
+            sqrt, index = math.sqrt, operator.index
             # A NaN or inf anywhere propagates into `total`, checked once after the loop.
             total = 0.0
             try:
@@ -535,12 +537,12 @@ class SafetyFilter:
                         for b in barriers
                     ]
                 for link_index, point, normal, distance, velocity in barriers:
-                    link = operator.index(link_index)
+                    link = index(link_index)
                     # arrays (the usual case) unpack fastest through tolist()
                     px, py, pz = point.tolist() if type(point) is ndarray else _three(point)
                     nx, ny, nz = normal.tolist() if type(normal) is ndarray else _three(normal)
                     d = float(distance)
-                    length = math.sqrt(nx * nx + ny * ny + nz * nz)
+                    length = sqrt(nx * nx + ny * ny + nz * nz)
                     if length < 1e-9:
                         return self._stop(
                             start, "invalid_input", "a barrier normal is zero", dropped
@@ -553,8 +555,9 @@ class SafetyFilter:
                     nx *= inverse
                     ny *= inverse
                     nz *= inverse
-                    bound = -gamma * (d - d_min)
-                    if velocity is not None:
+                    if velocity is None:
+                        add_bound(gamma * (d_min - d))
+                    else:
                         vx, vy, vz = (
                             velocity.tolist() if type(velocity) is ndarray else _three(velocity)
                         )
@@ -563,7 +566,7 @@ class SafetyFilter:
                             return self._stop(
                                 start, "invalid_input", "a human velocity is NaN or inf", dropped
                             )
-                        bound += along  # d_dot = n^T (v_robot - v_human)
+                        add_bound(gamma * (d_min - d) + along)  # d_dot = n^T (v_robot - v_human)
                     total += px + py + pz + length + d
                     # [n, p x n]: the barrier row is this "wrench" times the world Jacobian
                     wrenches += (
@@ -574,18 +577,16 @@ class SafetyFilter:
                         pz * nx - px * nz,
                         px * ny - py * nx,
                     )
-                    links.append(link)
+                    add_link(link)
                     if generic:
-                        self._points.append((px, py, pz))
-                    distances.append(d)
-                    bounds.append(bound)
+                        points.append((px, py, pz))
             except (TypeError, ValueError, AttributeError) as error:
                 return self._stop(start, "invalid_input", f"malformed barrier: {error}", dropped)
             if not math.isfinite(total):
                 return self._stop(start, "invalid_input", "a barrier contains NaN or inf", dropped)
             rows = self._rows(q_arr, links, wrenches)
             if passes:  # the reference's barrier rates (None: it leaves the joint box)
-                rates_ref = (rows @ ref).tolist()
+                rates_ref = rows.dot(ref).tolist()
                 passes = all(map(operator.ge, rates_ref, bounds))
         else:
             rows = self._rows_buffer[:0]
@@ -642,6 +643,7 @@ class SafetyFilter:
                 x, rates, result_status = exact[0], exact[1], "exact"
         if x is None:
             if status == "infeasible" and count:
+                distances = [float(b.distance) for b in barriers]  # checked above
                 closest = min(range(count), key=distances.__getitem__)
                 reason += (
                     f" (closest pair: {self._link_names[links[closest]]} at "
@@ -658,7 +660,7 @@ class SafetyFilter:
             if not (min(map(sub, x_list, box_low)) >= 0.0 <= min(map(sub, box_high, x_list))):
                 np.maximum(x, low_arr, out=x)
                 np.minimum(x, high_arr, out=x)
-            rates = (rows @ x).tolist() if count else []
+            rates = rows.dot(x).tolist() if count else []
         if not all(map(operator.ge, rates, bounds)):
             # An inaccurate answer (OSQP stopped at its iteration cap). Solve exactly
             # instead; failing that, keep its direction, scaled to the largest t in
@@ -812,7 +814,8 @@ class SafetyFilter:
         w = np.array(wrenches).reshape(len(links), 6)
         if self._world_jacobian is not None:
             # UR5e: world-frame joint Jacobian (each joint's twist at the base origin)
-            rows: NDArray[np.float64] = w @ self._world_jacobian(q)
+            # ndarray.dot: half the cost of the @ operator on these small matrices
+            rows: NDArray[np.float64] = w.dot(self._world_jacobian(q))
             if links != self._mask_links:  # usually the same links cycle after cycle
                 self._mask_links = links
                 self._mask = self._column_mask[links]
