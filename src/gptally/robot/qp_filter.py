@@ -200,7 +200,45 @@ class Barrier(NamedTuple):
         )
 
 
-class FilterResult(NamedTuple):
+class _FilterRecord(NamedTuple):
+    """The fields of :class:`FilterResult` (``active`` may hold an :class:`_ActiveNames`)."""
+
+    dq: NDArray[np.float64]
+    found: bool
+    status: str
+    solve_time: float
+    active: Any = ()
+    reason: str = ""
+    iterations: int = 0
+    dropped: int = 0
+
+
+class _ActiveNames:
+    """The names of the constraints at their bound, worked out on first use.
+
+    Built with the filter and a snapshot of the answer (plain lists the filter never
+    changes afterwards), so reading ``FilterResult.active`` later gives what it would
+    have given at once; most control loops never read it."""
+
+    __slots__ = ("_args", "_names")
+
+    def __init__(self, args: tuple[Any, ...]) -> None:
+        self._args: tuple[Any, ...] | None = args
+        self._names: tuple[str, ...] = ()
+
+    def names(self) -> tuple[str, ...]:
+        args = self._args
+        if args is not None:
+            flt, *rest = args
+            self._names = flt._active(*rest)
+            self._args = None
+        return self._names
+
+    def __repr__(self) -> str:
+        return repr(self.names())
+
+
+class FilterResult(_FilterRecord):
     """Outcome of one filter call (a ``NamedTuple``).
 
     Attributes:
@@ -218,21 +256,22 @@ class FilterResult(NamedTuple):
             check and could not be scaled) or ``"error"``.
         solve_time: wall time of the whole call [s].
         active: names of the constraints at their bound, e.g. ``"velocity:elbow_joint"``,
-            ``"position:wrist_1_joint"``, ``"barrier[0]:gripper"``.
+            ``"position:wrist_1_joint"``, ``"barrier[0]:gripper"``. Worked out from a
+            snapshot of the answer when first read (the tuple's own item 4 may hold
+            that pending computation: read the attribute).
         reason: why the arm was stopped (empty when found).
         iterations: solver iterations (0 for passthrough or qpsolvers backends).
         dropped: barriers ignored because more than ``max_barriers`` were given (the
             farthest ones are dropped).
     """
 
-    dq: NDArray[np.float64]
-    found: bool
-    status: str
-    solve_time: float
-    active: tuple[str, ...] = ()
-    reason: str = ""
-    iterations: int = 0
-    dropped: int = 0
+    __slots__ = ()
+
+    @property
+    def active(self) -> tuple[str, ...]:
+        """Names of the constraints at their bound (computed on first access)."""
+        value = tuple.__getitem__(self, 4)
+        return value if type(value) is tuple else value.names()
 
 
 class SafetyFilter:
@@ -600,14 +639,16 @@ class SafetyFilter:
         if self.closed_form:
             projected = self._projection(ref, ref_list, rows, bounds, rates_ref, box_low, box_high)
             if projected is not None:  # the exact optimum, without OSQP
-                optimum, optimum_rates = projected
+                optimum, optimum_list, optimum_rates = projected
                 self._warm_x = optimum
                 return FilterResult(
                     optimum,
                     True,
                     "projected",
                     time.perf_counter() - start,
-                    self._active(optimum.tolist(), box_low, box_high, optimum_rates, bounds, links),
+                    _ActiveNames(
+                        (self, optimum_list, box_low, box_high, optimum_rates, bounds, links)
+                    ),
                     "",
                     0,
                     dropped,
@@ -687,7 +728,7 @@ class SafetyFilter:
             True,
             result_status,
             time.perf_counter() - start,
-            self._active(x.tolist(), box_low, box_high, rates, bounds, links),
+            _ActiveNames((self, x.tolist(), box_low, box_high, rates, bounds, links)),
             "",
             iterations,
             dropped,
@@ -702,7 +743,7 @@ class SafetyFilter:
         rates_ref: list[float] | None,
         box_low: list[float],
         box_high: list[float],
-    ) -> tuple[NDArray[np.float64], list[float]] | None:
+    ) -> tuple[NDArray[np.float64], list[float], list[float]] | None:
         """The QP's optimum in closed form, when the joint box or one or two barriers bind.
 
         The feasible set P is the joint box and every barrier, with the barrier rates
@@ -717,8 +758,9 @@ class SafetyFilter:
           ``l >= 0`` and x in P, the KKT conditions hold (the box not binding), so x is
           the optimum.
 
-        Returns the answer and its barrier rates if it is in the box, meets every
-        barrier bound and the margin (to 1e-9), else None (OSQP then solves).
+        Returns the answer (an array and the same as a list) and its barrier rates if
+        it is in the box, meets every barrier bound and the margin (to 1e-9), else None
+        (OSQP then solves).
         """
         margin = self.margin
         floor = max(0.0, margin - 1e-9)  # every bound met, the margin to rounding
@@ -728,11 +770,11 @@ class SafetyFilter:
                 [min(max(r, lo), hi) for r, lo, hi in zip(ref_list, box_low, box_high, strict=True)]
             )
             if not len(bounds):
-                return x, []
+                return x, x.tolist(), []
             rates: list[float] = rows.dot(x).tolist()
             if not min(map(sub, rates, bounds)) >= floor:
                 return None
-            return x, rates
+            return x, x.tolist(), rates
         # Plain floats on the 6-vectors (small numpy calls cost about 1 us each); only
         # the rates of a candidate are one matrix product, on the array that is returned.
         mul = operator.mul
@@ -753,7 +795,7 @@ class SafetyFilter:
             rates = rows.dot(x).tolist()
             # x is finite: no NaN can hide in the minimum
             if min(map(sub, rates, bounds)) >= floor:
-                return x, rates
+                return x, x_list, rates
             if attempt:
                 return None
             # the barrier the single projection violates most, with the first one
