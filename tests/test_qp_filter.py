@@ -575,3 +575,21 @@ def test_two_binding_barriers_in_closed_form_are_the_optimum() -> None:
     osqp = SafetyFilter(MODEL, closed_form=False).filter(q, into, pairs)
     assert osqp.status == "solved"
     np.testing.assert_allclose(osqp.dq, result.dq, atol=1e-5)
+
+
+def test_active_names_come_from_the_answer_as_returned() -> None:
+    """``active`` is worked out when first read, from a snapshot: changing ``dq`` in
+    place, or filtering again, before reading it gives the same names as reading at once."""
+    q = MODEL.home
+    tcp = MODEL.tcp_position(q)
+    down = np.linalg.pinv(MODEL.tcp_jacobian(q)[:3]) @ np.array([0.0, 0.0, -0.5])
+    hand_below = Barrier(6, tcp, np.array([0.0, 0.0, 1.0]), 0.1)
+    for closed_form in (True, False):
+        flt = SafetyFilter(MODEL, closed_form=closed_form)
+        at_once = flt.filter(q, down, [hand_below]).active
+        later = flt.filter(q, down, [hand_below])
+        later.dq[:] = 0.0  # the caller may reuse the array
+        flt.filter(q, 3.0 * VMAX, [])  # another cycle: joints at their speed limits
+        assert at_once == later.active == ("barrier[0]:gripper",)
+        assert later.active is later.active  # computed once
+        assert "barrier[0]:gripper" in repr(later)
