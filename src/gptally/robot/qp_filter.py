@@ -377,6 +377,7 @@ class SafetyFilter:
             np.arange(n)[None, :] <= np.array(self._last_joint, dtype=np.intp).reshape(-1, 1)
         ).astype(np.float64)
         self._mask_links: list[int] | None = None  # the links of the cached mask rows
+        self._projection_floor = max(0.0, self.margin - 1e-9)  # see _projection
         self._active_tol = 1e-6 + 2.0 * self.margin  # "at its bound" in FilterResult.active
         self._mask = self._column_mask[:0]
         self._inf = 1e30
@@ -763,7 +764,7 @@ class SafetyFilter:
         (OSQP then solves).
         """
         margin = self.margin
-        floor = max(0.0, margin - 1e-9)  # every bound met, the margin to rounding
+        floor = self._projection_floor  # every bound met, the margin to rounding
         sub = operator.sub
         if rates_ref is None:  # the reference leaves the box: its clip
             x = np.array(
@@ -777,19 +778,18 @@ class SafetyFilter:
             return x, x.tolist(), rates
         # Plain floats on the 6-vectors (small numpy calls cost about 1 us each); only
         # the rates of a candidate are one matrix product, on the array that is returned.
-        mul = operator.mul
+        mul, le = operator.mul, operator.le
         rows_list: list[list[float]] = rows.tolist()
-        gaps = [b + margin - r for r, b in zip(rates_ref, bounds, strict=True)]
-        first, first_norm = _farthest(gaps, rows_list)
+        first, first_norm, g_first = _farthest(rates_ref, bounds, margin, rows_list)
         if first < 0:
             return None
-        scale = gaps[first] / first_norm
+        scale = g_first / first_norm
         row_first = rows_list[first]
         x_list = [r + scale * v for r, v in zip(ref_list, row_first, strict=True)]
         for attempt in range(2):
             if not math.isfinite(sum(x_list)):
                 return None
-            if not (min(map(sub, x_list, box_low)) >= 0.0 <= min(map(sub, box_high, x_list))):
+            if not (all(map(le, box_low, x_list)) and all(map(le, x_list, box_high))):
                 return None  # the box binds too: OSQP
             x = np.array(x_list)
             rates = rows.dot(x).tolist()
@@ -799,9 +799,7 @@ class SafetyFilter:
             if attempt:
                 return None
             # the barrier the single projection violates most, with the first one
-            second, c = _farthest(
-                [b + margin - r for r, b in zip(rates, bounds, strict=True)], rows_list
-            )
+            second, c, _ = _farthest(rates, bounds, margin, rows_list)
             if second < 0 or second == first:
                 return None
             row_second = rows_list[second]
@@ -809,7 +807,7 @@ class SafetyFilter:
             det = a * c - b * b
             if not det > 1e-12 * a * c:  # (nearly) parallel rows
                 return None
-            g_first, g_second = gaps[first], gaps[second]
+            g_second = bounds[second] + margin - rates_ref[second]
             l_first = (c * g_first - b * g_second) / det
             l_second = (a * g_second - b * g_first) / det
             if not (l_first >= 0.0 and l_second >= 0.0):
@@ -1033,21 +1031,24 @@ def _least_distance(
     return x
 
 
-def _farthest(gaps: Sequence[float], rows: Sequence[Sequence[float]]) -> tuple[int, float]:
-    """Index of the violated half-space farthest away (largest ``gap / |row|``) and
-    ``|row|^2``, or ``(-1, 0.0)``.
+def _farthest(
+    rates: Sequence[float], bounds: Sequence[float], margin: float, rows: Sequence[Sequence[float]]
+) -> tuple[int, float, float]:
+    """The violated half-space farthest away (largest ``gap / |row|``, with the gap
+    ``bound + margin - rate > 0``): its index, ``|row|^2`` and gap, or ``(-1, 0.0, 0.0)``.
 
-    ``gaps[i] > 0`` when constraint i is violated (the norm is computed only for those);
-    rows the joints cannot move (zero) are skipped."""
-    best, farthest, best_norm = -1, 0.0, 0.0
+    The norm is computed only for violated rows; rows the joints cannot move (zero) are
+    skipped."""
+    best, farthest, best_norm, best_gap = -1, 0.0, 0.0, 0.0
     mul = operator.mul
-    for i, gap in enumerate(gaps):
+    for i, (rate, bound) in enumerate(zip(rates, bounds, strict=True)):
+        gap = bound + margin - rate
         if gap > 0.0:
             row = rows[i]
             norm = sum(map(mul, row, row))
             if norm > 0.0 and gap * gap > farthest * norm:
-                best, farthest, best_norm = i, gap * gap / norm, norm
-    return best, best_norm
+                best, farthest, best_norm, best_gap = i, gap * gap / norm, norm, gap
+    return best, best_norm, best_gap
 
 
 def _largest_safe_scale(rates: Sequence[float], bounds: Sequence[float]) -> float | None:
