@@ -54,7 +54,7 @@ from gptally.perception.coal_distance import CoalDistance
 from gptally.robot.protocol import Robot
 from gptally.robot.qp_filter import Barrier, SafetyFilter
 from gptally.robot.ur5e import UR5e
-from gptally.safety_index import SafetyIndexParams, safety_index, speed_scale
+from gptally.safety_index import SafetyIndexParams, safety_index_or_stop, speed_scale
 from gptally.ssm import SeparationPair, SpeedGovernor
 from gptally.system.interfaces import PerceptionSnapshot, PerceptionSource, Task
 from gptally.system.language_loop import LanguageLoop, StopRequest, WorldView
@@ -428,7 +428,14 @@ class GPTally:
         v_h = pair.human_velocity
         # plain floats for the scalar paths of safety_index and the governor
         vh: Sequence[float] = _ZERO3 if v_h is None else v_h.tolist()
-        si = self._safety_index(pair.human_point.tolist(), pair.robot_point.tolist(), vh, v_r, g)
+        si = safety_index_or_stop(
+            pair.human_point.tolist(),
+            pair.robot_point.tolist(),
+            vh,
+            v_r,
+            gpt_factor=g,
+            params=self.si_params,
+        )
         nx, ny, nz = pair.normal.tolist()
         rx, ry, rz = v_r
         toward = rx * nx + ry * ny + rz * nz
@@ -503,27 +510,6 @@ class GPTally:
             _LIMIT[limited],
         )
         return scale
-
-    def _safety_index(
-        self,
-        human: Sequence[float],
-        robot: Sequence[float],
-        v_h: Sequence[float],
-        v_r: tuple[float, float, float],
-        g: float,
-    ) -> float:
-        """:func:`gptally.safety_index.safety_index_or_stop` without its warning filter.
-
-        GPT_f comes validated in [0, 2] from :class:`LanguageState`, so nothing can warn;
-        any invalid state still gives SI = 0 (stop), never motion.
-        """
-        try:
-            si = safety_index(human, robot, v_h, v_r, gpt_factor=g, params=self.si_params)
-        except Exception:  # the control loop stops, it does not crash
-            return 0.0
-        if not isinstance(si, float) or not 0.0 <= si <= 1.0:
-            return 0.0
-        return si
 
     def _account(
         self,
